@@ -17,7 +17,7 @@ from host.sim import SimConfig, run_sim
 class BenchConfig:
     def __init__(self, kind="mixed", worlds=20, seed=0, workers=1, target="inprocess",
                  profile="realistic", speed_mps=1.5, rate_hz=20.0, baseline=True, board_overrides=None,
-                 vehicle=None, pilot=None, preset="project"):
+                 vehicle=None, pilot=None, preset="project", fence="world"):
         self.kind = kind
         self.worlds = worlds
         self.seed = seed
@@ -31,13 +31,14 @@ class BenchConfig:
         self.vehicle = vehicle or {}
         self.pilot = pilot or {}
         self.preset = preset   # label: board_overrides already hold its values
+        self.fence = fence     # "world" or "off" (host.sim.SimConfig)
 
 
 def _fly(job):
-    kind, seed, target, profile, speed, rate_hz, overrides, vehicle, pilot = job
+    kind, seed, target, profile, speed, rate_hz, overrides, vehicle, pilot, fence = job
     w = generate(kind, seed)
     cfg = SimConfig(world=w, target=target, profile=profile, speed_mps=speed, seed=seed, rate_hz=rate_hz,
-                    keep_history=False, board_overrides=overrides, vehicle=vehicle, pilot=pilot)
+                    keep_history=False, board_overrides=overrides, vehicle=vehicle, pilot=pilot, fence=fence)
     m = run_sim(cfg).metrics
     keep = ("world", "target", "seed", "success", "reached_goal", "collisions", "min_clearance_m",
             "path_efficiency", "flight_time_s", "end_reason", "failure", "realtime_factor", "steps",
@@ -69,10 +70,10 @@ def run_bench(cfg, show_progress=True):
     for i in range(cfg.worlds):
         s = cfg.seed + i
         jobs.append(("avoid", (cfg.kind, s, cfg.target, cfg.profile, cfg.speed_mps, cfg.rate_hz,
-                               cfg.board_overrides, cfg.vehicle, cfg.pilot)))
+                               cfg.board_overrides, cfg.vehicle, cfg.pilot, cfg.fence)))
         if cfg.baseline:
             jobs.append(("baseline", (cfg.kind, s, "pilot", cfg.profile, cfg.speed_mps, cfg.rate_hz, {},
-                                      cfg.vehicle, cfg.pilot)))
+                                      cfg.vehicle, cfg.pilot, "off")))
     prog = Progress(len(jobs), "bench %s x%d" % (cfg.kind, cfg.worlds), enabled=show_progress)
     t0 = time.monotonic()
     results = {"avoid": [], "baseline": []}
@@ -92,7 +93,8 @@ def run_bench(cfg, show_progress=True):
     avoid = summarise(results["avoid"])
     sim_s = sum(r["flight_time_s"] for r in results["avoid"]) + sum(r["flight_time_s"] for r in results["baseline"])
     out = {"kind": cfg.kind, "worlds": cfg.worlds, "seed": cfg.seed, "target": cfg.target,
-           "profile": cfg.profile, "preset": cfg.preset, "speed_mps": cfg.speed_mps, "rate_hz": cfg.rate_hz,
+           "profile": cfg.profile, "preset": cfg.preset, "fence": cfg.fence, "speed_mps": cfg.speed_mps,
+           "rate_hz": cfg.rate_hz,
            "workers": cfg.workers, "wall_time_s": round(wall, 2),
            "sim_time_s": round(sim_s, 1), "avoidance": avoid,
            "baseline": summarise(results["baseline"]) if cfg.baseline else None,

@@ -93,6 +93,9 @@ def build_parser():
         p.add_argument("--preset", default="project", choices=_preset_names(),
                        help="board settings preset (shared_algos.params.PRESETS): 'project' (default) or "
                             "'thesis' (the thesis's method literally); --set applies on top")
+        p.add_argument("--fence", default="world", choices=("world", "off"),
+                       help="geofence sent to the board (FENCE): 'world' (default) = the world's bounds_m, "
+                            "kept fence.margin_cm inside; 'off' = none (the board's fence.* settings)")
         p.add_argument("--set", action="append", metavar="GROUP.NAME=VALUE",
                        help="board setting override, e.g. vfh.profile=vfh_plus (docs/parameters.md)")
         p.add_argument("--vehicle", action="append", metavar="NAME=VALUE",
@@ -171,7 +174,7 @@ def cmd_sim(a):
                         rate_hz=a.rate_hz, out_dir=a.out, link_error_rate=a.link_errors, port=a.port,
                         baud=a.baud, reply_timeout_s=a.reply_timeout_s, stall_timeout_s=a.stall_timeout_s,
                         board_overrides=overrides, keep_history=False, mavlink_out=a.mavlink_out, tlog=a.tlog,
-                        vehicle=vehicle, pilot=pilot, preset=a.preset,
+                        vehicle=vehicle, pilot=pilot, preset=a.preset, fence=a.fence,
                         virtual_args=("--board", a.virtual_board) if a.virtual_board else ())
     except ValueError as e:
         return _fail(str(e), EXIT_BAD_INPUT)
@@ -246,7 +249,7 @@ def cmd_bench(a):
     cfg = BenchConfig(kind=a.kind, worlds=a.worlds, seed=a.seed, workers=a.workers, target=a.target,
                       profile=a.profile, speed_mps=a.speed_mps, rate_hz=a.rate_hz,
                       baseline=not a.no_baseline, board_overrides=overrides, vehicle=vehicle, pilot=pilot,
-                      preset=a.preset)
+                      preset=a.preset, fence=a.fence)
     s = run_bench(cfg, show_progress=not a.quiet)
     if a.out:
         d = os.path.dirname(a.out)

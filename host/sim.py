@@ -35,6 +35,7 @@ from host.world import load_world
 
 MODE_LABELS = P.MODE_NAMES + ("lost",)
 # targets the host launches with shared_algos.params overrides (a real board keeps its own config)
+FENCE_CHOICES = ("world", "off")
 BOARDS_TAKING_SETTINGS = ("inprocess", "virtual", "micropython-vm", "avr-record")
 
 
@@ -43,7 +44,7 @@ class SimConfig:
                  rate_hz=20.0, out_dir=None, link_error_rate=0.0, port=None, baud=115200,
                  reply_timeout_s=1.0, stall_timeout_s=3.0, board_overrides=None, keep_history=True,
                  vehicle=None, mavlink_out=None, tlog=None, max_steps=None, virtual_args=(),
-                 pilot=None, preset="project"):
+                 pilot=None, preset="project", fence="world"):
         self.world = world
         self.target = target
         self.profile = profile
@@ -66,6 +67,9 @@ class SimConfig:
         self.max_steps = max_steps
         self.virtual_args = tuple(virtual_args)
         self.preset = preset                # label only: board_overrides already hold its values
+        self.fence = fence                  # "world": send the world's bounds as the geofence; "off"
+        if fence not in FENCE_CHOICES:
+            raise ValueError("--fence must be one of %s, got %r" % ("/".join(FENCE_CHOICES), fence))
         if not (1.0 <= rate_hz <= 200.0):
             raise ValueError("control rate must be 1..200 Hz, got %r" % rate_hz)
         if not (0.0 <= link_error_rate < 0.5):
@@ -172,6 +176,9 @@ class Simulator:
         wall_loop = 0.0
         try:
             hello = target.open()
+            fence = self.fence_box()
+            if fence is not None:
+                target.set_fence(*fence)
             # files are written only once the target answered: a bad port leaves no half run
             if cfg.out_dir:
                 os.makedirs(cfg.out_dir, exist_ok=True)
@@ -321,6 +328,8 @@ class Simulator:
             "steer_offset_deg_mean": round(steer_sum_deg / steer_n, 1) if steer_n else None,
             "away_from_goal_s": round(away_steps * dt, 2),
             "link": link,
+            "fence": dict(zip(("enabled", "margin_cm", "north_min_cm", "north_max_cm", "east_min_cm",
+                               "east_max_cm"), self.fence_box() or (0, 0, 0, 0, 0, 0))),
             "board": _board_summary(hello, status, timing),
         }
         if log is not None:
@@ -330,6 +339,19 @@ class Simulator:
                 json.dump(metrics, f, indent=1)
                 f.write("\n")
         return SimResult(metrics, self.history, w, grid_to_dict(grid), self.sonars.hits)
+
+    def fence_box(self):
+        """(enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm) of the FENCE
+        the host sends: the world's bounds in the board's frame (from home = the start), with the
+        margin of the board's settings (fence.margin_cm); None with --fence off."""
+        if self.cfg.fence != "world":
+            return None
+        from shared_algos.params import Config
+        w = self.world
+        margin = Config(self.board_overrides or None).fence.margin_cm
+        cm = lambda v: int(round(v * 100.0))
+        return (1, margin, cm(w.x_min - w.start_x_m), cm(w.x_max - w.start_x_m),
+                cm(w.y_min - w.start_y_m), cm(w.y_max - w.start_y_m))
 
     def _mav_state(self, t_s, rc_us, out_us, mode_label):
         st = self.vehicle.state

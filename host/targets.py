@@ -41,7 +41,8 @@ from shared_algos import protocol as P
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-BOARD_TO_HOST = (P.MSG_HELLO, P.MSG_COMMAND, P.MSG_TIMING, P.MSG_STATUS, P.MSG_ERROR, P.MSG_GRID)
+BOARD_TO_HOST = (P.MSG_HELLO, P.MSG_COMMAND, P.MSG_TIMING, P.MSG_STATUS, P.MSG_ERROR, P.MSG_GRID,
+                 P.MSG_FENCE_STATE)
 
 # name -> module that registers it when imported (plugins owned by other parts)
 PLUGIN_MODULES = {"avr-sim": "host.target_avr", "micropython-vm": "host.target_mpvm"}
@@ -165,6 +166,10 @@ class Target:
         raise NotImplementedError
 
     def request(self, what, now_us=0):
+        raise NotImplementedError
+
+    def set_fence(self, enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm):
+        """Send the geofence (FENCE) and return the board's FENCE_STATE once it matches."""
         raise NotImplementedError
 
     def link_stats(self):
@@ -294,7 +299,7 @@ class LinkTarget(Target):
 
     def request(self, what, now_us=0, timeout_s=None):
         want = {P.REQ_HELLO: P.MSG_HELLO, P.REQ_STATUS: P.MSG_STATUS, P.REQ_GRID: P.MSG_GRID,
-                P.REQ_TIMING: P.MSG_TIMING}[what]
+                P.REQ_TIMING: P.MSG_TIMING, P.REQ_FENCE: P.MSG_FENCE_STATE}[what]
         timeout_s = self.options.reply_timeout_s if timeout_s is None else timeout_s
         for _attempt in range(self.request_tries):   # retried: the link may eat one
             self.replies.pop(want, None)
@@ -307,6 +312,27 @@ class LinkTarget(Target):
             self._check_stall()
         raise TargetTimeout("%s target did not answer REQUEST %d after %d tries"
                             % (self.name, what, self.request_tries))
+
+    def set_fence(self, enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm):
+        sent = P.Message(P.MSG_FENCE, enabled=enabled, margin_cm=margin_cm, north_min_cm=north_min_cm,
+                         north_max_cm=north_max_cm, east_min_cm=east_min_cm, east_max_cm=east_max_cm)
+        names = [f[0] for f in P.FENCE_FIELDS]
+        rejected = self.board_errors.get("bad_payload", 0)
+        for _attempt in range(self.request_tries):   # retried: the link may eat one
+            self.replies.pop(P.MSG_FENCE_STATE, None)
+            self._send(self.encoder.encode(sent))
+            t_end = time.monotonic() + self.options.reply_timeout_s
+            while time.monotonic() < t_end:
+                self._pump(min(0.05, max(0.0, t_end - time.monotonic())))
+                got = self.replies.get(P.MSG_FENCE_STATE)
+                if got is not None and all(getattr(got, n) == getattr(sent, n) for n in names):
+                    return got
+                if self.board_errors.get("bad_payload", 0) > rejected:
+                    raise TargetError("%s target rejected the fence %s" % (
+                        self.name, ", ".join("%s=%d" % (n, getattr(sent, n)) for n in names)))
+            self._check_stall()
+        raise TargetTimeout("%s target did not confirm the fence after %d tries (does its firmware "
+                            "know the FENCE message?)" % (self.name, self.request_tries))
 
     def _handshake(self, timeout_s):
         """PING until HELLO (boards may reset on open), check it, return it."""
@@ -585,6 +611,9 @@ class PilotTarget(Target):
 
     def request(self, what, now_us=0):
         return None
+
+    def set_fence(self, enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm):
+        return None   # no board: nothing to fence
 
 
 register("inprocess", InProcessTarget, "the board endpoint called directly (fastest)")

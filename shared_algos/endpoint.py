@@ -5,7 +5,8 @@
     reply += ep.tick(now_us)                  # call every loop: the sensor watchdog
 
 - SENSOR -> one pipeline step -> COMMAND (and TIMING every ``timing_every`` steps).
-- PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING; RESET -> clears map and home.
+- PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE; RESET -> clears map
+  and home (the fence stays); FENCE -> sets the geofence (shared_algos.fence) -> FENCE_STATE.
 - Rejected input (bad CRC, version, type, length, overflow, impossible payload) -> one ERROR frame
   per rejection, with the running count; STATUS carries all the counters.
 - Watchdog: when no SENSOR frame arrived for pipeline.watchdog_timeout_us, ``tick`` emits a hover
@@ -18,7 +19,7 @@ from shared_algos.strategy import MODE_HOVER
 
 FIRMWARE_VERSION = 0x0100  # 1.0
 
-ACCEPT = (P.MSG_PING, P.MSG_SENSOR, P.MSG_REQUEST, P.MSG_RESET)
+ACCEPT = (P.MSG_PING, P.MSG_SENSOR, P.MSG_REQUEST, P.MSG_RESET, P.MSG_FENCE)
 
 
 class BoardEndpoint:
@@ -92,6 +93,8 @@ class BoardEndpoint:
                 out.extend(self.encoder.encode(self.grid_message()))
             elif what == P.REQ_TIMING:
                 out.extend(self.encoder.encode(self.timing_message()))
+            elif what == P.REQ_FENCE:
+                out.extend(self.encoder.encode(self.fence_message()))
             else:
                 self._bad_payload(out, msg_type)
         elif msg_type == P.MSG_RESET:
@@ -100,6 +103,15 @@ class BoardEndpoint:
                 self.pipeline.reset()
             else:
                 self._bad_payload(out, msg_type)
+        elif msg_type == P.MSG_FENCE:
+            m = P.unpack_payload(msg_type, payload)
+            try:
+                self.pipeline.fence.set(m.enabled, m.north_min_cm, m.north_max_cm, m.east_min_cm,
+                                        m.east_max_cm, m.margin_cm)
+            except ValueError:
+                self._bad_payload(out, msg_type)   # the fence in force is kept
+                return
+            out.extend(self.encoder.encode(self.fence_message()))
 
     def _bad_payload(self, out, msg_type):
         self.bad_payload += 1
@@ -162,6 +174,12 @@ class BoardEndpoint:
         P.pack_grid_nibbles(g.cert, g.size, self._grid_nibbles)
         return P.Message(P.MSG_GRID, origin_n=_i16(g.origin_n), origin_e=_i16(g.origin_e),
                          size=g.size, cert_nibbles=list(self._grid_nibbles))
+
+    def fence_message(self):
+        f = self.pipeline.fence
+        return P.Message(P.MSG_FENCE_STATE, enabled=f.enabled, margin_cm=f.margin_cm & 0xFFFF,
+                         north_min_cm=f.north_min_cm, north_max_cm=f.north_max_cm,
+                         east_min_cm=f.east_min_cm, east_max_cm=f.east_max_cm)
 
     def timing_message(self):
         p = self.pipeline

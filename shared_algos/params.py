@@ -15,6 +15,7 @@ from shared_algos.nav import NavSettings
 from shared_algos.local_grid import LocalGridSettings
 from shared_algos.global_grid import GlobalGridSettings
 from shared_algos.vfh import VfhSettings
+from shared_algos.fence import FenceSettings
 from shared_algos.strategy import StrategySettings
 from shared_algos.rc import RcSettings
 from shared_algos.ppm import PpmSettings
@@ -33,6 +34,7 @@ GROUPS = (
     ("local_grid", LocalGridSettings),
     ("nav", NavSettings),
     ("global_grid", GlobalGridSettings),
+    ("fence", FenceSettings),
     ("vfh", VfhSettings),
     ("strategy", StrategySettings),
     ("pipeline", PipelineSettings),

@@ -34,6 +34,7 @@ from shared_algos.nav import DeadReckoning, PositionTracker, FLAG_JUMP_REJECTED,
 NAV_REJECTED = FLAG_JUMP_REJECTED | FLAG_BAD_FIX | FLAG_NO_HOME
 from shared_algos.local_grid import LocalGrid
 from shared_algos.global_grid import GlobalGrid
+from shared_algos.fence import Fence
 from shared_algos.vfh import Vfh, HOVER
 from shared_algos.strategy import Strategy, MODE_PASSTHROUGH, MODE_STEER, MODE_HOVER, MODE_FAILSAFE
 from shared_algos.sonar_layout import SonarLayout, RANGE_INVALID, RANGE_NO_ECHO
@@ -88,6 +89,7 @@ class Pipeline:
         self.local = LocalGrid(self.layout, config.local_grid)
         self.grid = GlobalGrid(config.global_grid, config.local_grid)
         self.vfh = Vfh(config.global_grid, config.vfh)
+        self.fence = Fence(config.fence)
         self.cals = RC.calibrations_from_settings(config.rc, 4)
         self.strategy = Strategy(self.cals, config.strategy)
         self.switch_on_us = config.rc.switch_on_us
@@ -298,6 +300,7 @@ class Pipeline:
         t2 = self._tick()
         tim[STAGE_LOCAL] = self._elapsed(t1, t2)
         self.grid.update(self.local, self.x_cm, self.y_cm, yaw_cdeg)
+        self.fence.paint(self.grid, self.x_cm, self.y_cm)
         t3 = self._tick()
         tim[STAGE_GLOBAL] = self._elapsed(t2, t3)
         target_cdeg = yaw_cdeg

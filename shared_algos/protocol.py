@@ -37,6 +37,7 @@ MSG_PING = const(0x01)
 MSG_SENSOR = const(0x10)
 MSG_REQUEST = const(0x30)
 MSG_RESET = const(0x31)
+MSG_FENCE = const(0x32)
 # board -> host
 MSG_HELLO = const(0x02)
 MSG_COMMAND = const(0x20)
@@ -44,12 +45,14 @@ MSG_TIMING = const(0x21)
 MSG_STATUS = const(0x22)
 MSG_ERROR = const(0x23)
 MSG_GRID = const(0x24)
+MSG_FENCE_STATE = const(0x25)
 
 # REQUEST.what
 REQ_HELLO = const(1)
 REQ_STATUS = const(2)
 REQ_GRID = const(3)
 REQ_TIMING = const(4)
+REQ_FENCE = const(5)
 
 # SENSOR.imu_flags bits
 IMU_GYRO_FS_MASK = const(0x03)   # bits 0-1: MPU-9250 gyro full-scale code (250/500/1000/2000 dps)
@@ -196,6 +199,14 @@ REQUEST_FIELDS = (
 RESET_FIELDS = (
     ("what", "B", 1, "1 = clear the map and home, 2 = full restart of the pipeline"),
 )
+FENCE_FIELDS = (
+    ("enabled", "B", 1, "1 = fence on, 0 = off (shared_algos.fence)"),
+    ("margin_cm", "H", 1, "the painted wall stands this far inside the box, cm"),
+    ("north_min_cm", "i", 1, "box south edge, north from home, cm"),
+    ("north_max_cm", "i", 1, "box north edge, north from home, cm"),
+    ("east_min_cm", "i", 1, "box west edge, east from home, cm"),
+    ("east_max_cm", "i", 1, "box east edge, east from home, cm"),
+)
 
 # type -> (name, fields, direction)
 MESSAGES = {
@@ -209,6 +220,8 @@ MESSAGES = {
     MSG_GRID: ("GRID", GRID_FIELDS, "board->host"),
     MSG_REQUEST: ("REQUEST", REQUEST_FIELDS, "host->board"),
     MSG_RESET: ("RESET", RESET_FIELDS, "host->board"),
+    MSG_FENCE: ("FENCE", FENCE_FIELDS, "host->board"),
+    MSG_FENCE_STATE: ("FENCE_STATE", FENCE_FIELDS, "board->host"),
 }
 
 
