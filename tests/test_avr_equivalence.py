@@ -254,11 +254,22 @@ def test_pid_within_float32_tolerance(built, where, axis):
 @pytest.fixture(scope="module")
 def thesis_flight():
     from host.target_avr import record_flight
-    frames, _ep, _metrics = record_flight("thesis")
+    frames, ep, _metrics = record_flight("thesis")
     assert len(frames) > 200
+    # the host sent the world's bounds as the geofence before the flight (FENCE): so do we
+    f = ep.pipeline.fence
+    assert f.enabled
+    fence = P.Encoder().encode(P.Message(P.MSG_FENCE, enabled=f.enabled, margin_cm=f.margin_cm,
+                                         north_min_cm=f.north_min_cm, north_max_cm=f.north_max_cm,
+                                         east_min_cm=f.east_min_cm, east_max_cm=f.east_max_cm))
+    frames = [(fence, 0)] + frames
     py = BoardEndpoint()
-    want = [py.feed(f, now) for f, now in frames]
-    recs = [V.rec("E", struct.pack("<I", now) + f) for f, now in frames]
+    want, painted = [], 0
+    for fr, now in frames:
+        want.append(py.feed(fr, now))
+        painted += py.pipeline.fence.painted > 0
+    assert painted > 20   # the fence was painted into the grid on many steps
+    recs = [V.rec("E", struct.pack("<I", now) + fr) for fr, now in frames]
     return recs, want
 
 
@@ -293,3 +304,4 @@ def test_endpoint_replays_thesis_flight(built, thesis_flight, where):
                 steer += 1
     assert mismatches == [], mismatches[:10]
     assert steer > 10   # the flight really steered around obstacles
+    assert P.decode_all(want[0])[0].msg_type == P.MSG_FENCE_STATE

@@ -5,8 +5,10 @@
 Runs build/avr/bench.elf (optimised port) and bench_literal.elf (the thesis's method taken
 literally: floats, atan2/sqrt per cell, recomputed every step) on two inputs made from
 shared_algos (tools/gen_bench_inputs_cpp.py): ``typical`` (the heaviest map of a closed-loop
-flight of the thesis world) and ``worst`` (every cell occupied, all 11 sonars echoing). Each stage
-runs between two GPIOR0 writes with interrupts off; simavr stamps them with the exact cycle.
+flight of the thesis world, far from its geofence) and ``worst`` (every cell occupied, all 11
+sonars echoing, the vehicle in a fence corner). Each stage runs between two GPIOR0 writes with
+interrupts off; simavr stamps them with the exact cycle. The fence paint is also timed with the
+vehicle boxed in (a box narrower than a cell: the most cells it ever paints).
 Memory: static SRAM (.data + .bss) and flash (.text + .data) of the deployable HIL firmware
 (hil.elf / hil_literal.elf) from avr-size, and the stack high-water mark of the benchmark run
 (stack painted with 0xC5 before main, scanned after the worst-case step).
@@ -25,7 +27,7 @@ if ROOT not in sys.path:
 from tools.simavr import sim  # noqa: E402
 
 F_CPU_HZ = 16000000
-STAGES = ("ahrs", "local_grid", "global_grid", "vfh", "full_step")
+STAGES = ("ahrs", "local_grid", "global_grid", "fence", "vfh", "full_step")
 SETS = {"typical": 1, "worst": 2}
 THESIS_S = {"mapping": 0.093, "vfh": 0.223}   # thesis table 5.2, per step on this chip
 TARGETS_MS = {"mapping": 2.0, "vfh": 2.0, "full_step": 5.0}
@@ -71,13 +73,20 @@ def run_bench(elf):
     for name, s in SETS.items():
         stages = {}
         for k, st in enumerate(STAGES):
-            a, b = at.get(10 * s + 2 * k + 1), at.get(10 * s + 2 * k + 2)
+            a, b = at.get(20 * s + 2 * k + 1), at.get(20 * s + 2 * k + 2)
             if a is None or b is None:
                 raise sim.SimError("benchmark %s: marks of %s/%s missing:\n%s" % (elf, name, st, text))
             c = b - a - overhead
             stages[st] = {"cycles": c, "ms": ms(c)}
         m = re.search(r"^%s command (\w+)" % name, text, re.M)
-        res[name] = {"stages": stages, "command_matches_shared_algos": bool(m and m.group(1) == "matches")}
+        fp = re.search(r"^%s fence painted (\d+)" % name, text, re.M)
+        res[name] = {"stages": stages, "command_matches_shared_algos": bool(m and m.group(1) == "matches"),
+                     "fence_painted_cells": int(fp.group(1)) if fp else None}
+    # the fence with the vehicle boxed in (its most cells), on the worst input's grid
+    if 61 in at and 62 in at:
+        c = at[62] - at[61] - overhead
+        fp = re.search(r"^boxed fence painted (\d+)", text, re.M)
+        res["fence_boxed"] = {"cycles": c, "ms": ms(c), "painted_cells": int(fp.group(1)) if fp else None}
     st = re.search(r"^stack (\d+)", text, re.M)
     res["stack_bytes"] = int(st.group(1)) if st else None
     res["overhead_cycles"] = overhead
@@ -195,6 +204,9 @@ def table(report):
             b = report["optimized"]["inputs"][name]["stages"][st]
             w("%-12s %14d %10.3f %14d %10.3f %8.1fx" % (st, a["cycles"], a["ms"], b["cycles"], b["ms"],
                                                        a["cycles"] / max(1, b["cycles"])))
+        fp = report["optimized"]["inputs"][name].get("fence_painted_cells")
+        w("%-12s fence painted %s cells (%s)" % ("", fp, "far from the fence" if name == "typical"
+                                                   else "vehicle in a fence corner"))
         c = report["comparison"][name]
         w("%-12s %14s %10.3f %14s %10.3f   thesis %.0f ms (target <= %.0f ms)" % (
             "mapping", "", c["mapping_literal_ms"], "", c["mapping_optimized_ms"], THESIS_S["mapping"] * 1000,
@@ -205,6 +217,11 @@ def table(report):
             c["mapping_speedup_vs_thesis"], c["vfh_speedup_vs_thesis"], c["full_step_optimized_ms"],
             "" if report["optimized"]["inputs"][name]["command_matches_shared_algos"] else
             "  (!) COMMAND differs from shared_algos"))
+    fb = report["optimized"].get("fence_boxed")
+    if fb:
+        w("")
+        w("fence paint, vehicle boxed in (%s cells painted): %d cycles (%.3f ms)" % (
+            fb["painted_cells"], fb["cycles"], fb["ms"]))
     w("")
     for impl in ("literal", "optimized"):
         r = report[impl]
@@ -248,6 +265,8 @@ def main(argv):
             "inputs": {k: r[k] for k in SETS},
             "firmware": hil_elf + ".elf", "mark_overhead_cycles": r["overhead_cycles"],
         }
+        if "fence_boxed" in r:
+            report[impl]["fence_boxed"] = r["fence_boxed"]
     comp = {}
     for name in SETS:
         L = report["literal"]["inputs"][name]["stages"]

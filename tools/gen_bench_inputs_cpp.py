@@ -3,12 +3,15 @@
 Two inputs, each the full pipeline state before one step plus that step's SENSOR frame:
 
 - typical: a closed-loop flight of the ``thesis`` world with the in-process board
-  (host.target_avr.record_flight); the step taken is, among the steps where at least 3 fresh
-  sonars echo, the one whose global grid holds the most occupied cells (the heaviest map of the
-  flight), replayed through shared_algos' BoardEndpoint;
+  (host.target_avr.record_flight), replayed through shared_algos' BoardEndpoint with the geofence
+  the host sent (the world's bounds); the step taken is, among the steps where at least 3 fresh
+  sonars echo and the vehicle is far from the fence (the fence painted nothing in the step before
+  and paints nothing in this one, so the grid holds no fence cells), the one whose global grid
+  holds the most occupied cells (the heaviest map of the flight);
 - worst: the same state with every global cell at cert_max, all 11 sonars fresh and echoing near
-  their maximum range (the longest free-cell walks), a new GPS fix, 9-axis AHRS and a 45 deg
-  heading (the largest rotated bounding box).
+  their maximum range (the longest free-cell walks), a new GPS fix, 9-axis AHRS, a 45 deg
+  heading (the largest rotated bounding box) and the vehicle in a fence corner (the box's north
+  and east edges through its position: both lines are moved out to one cell beyond it).
 
 Each input also carries the COMMAND that shared_algos answers for that step, so the benchmark
 checks that the optimised port computed the same thing it was timed on.
@@ -91,12 +94,17 @@ def snapshot(ep, frame, now_us):
     f.append(arr(g.cert))
     f.append("%d" % v.prev_direction_cdeg)
     f.append(arr(v._blocked_state))
+    fe = p.fence
+    f.append("%d, %d, %d, %d, %d, %d" % (fe.enabled, fe.margin_cm, fe.north_min_cm, fe.north_max_cm,
+                                         fe.east_min_cm, fe.east_max_cm))
     # the isolated stage inputs: what the pipeline fed each stage in this step
     f.append(arr(q.ranges_cm))
     f.append("%d, %d, %d" % (q.x_cm, q.y_cm, q.yaw_cdeg))
     f.append(arr(P.pack_payload(cmd), "0x%02x"))
     info = {"loops": p.loops, "occupied_cells": sum(1 for c in g.cert if c), "echoes": sum(
-        1 for r in q.ranges_cm if r not in (0, 0xFFFF)), "yaw_cdeg": q.yaw_cdeg, "mode": P.MODE_NAMES[cmd.mode]}
+        1 for r in q.ranges_cm if r not in (0, 0xFFFF)), "yaw_cdeg": q.yaw_cdeg, "mode": P.MODE_NAMES[cmd.mode],
+        "fence": [fe.enabled, fe.margin_cm, fe.north_min_cm, fe.north_max_cm, fe.east_min_cm, fe.east_max_cm],
+        "fence_painted": q.fence.painted}
     return "{\n    " + ",\n    ".join(f) + "\n}", info
 
 
@@ -104,20 +112,26 @@ def typical_and_worst(world="thesis"):
     from host.target_avr import record_flight
     from shared_algos.endpoint import BoardEndpoint
     from shared_algos.sonar_layout import SonarLayout
-    frames, _ep, metrics = record_flight(world)
+    frames, flown, metrics = record_flight(world)
     ep = BoardEndpoint()
+    fe = flown.pipeline.fence   # the fence the host sent before the flight (FENCE)
+    ep.pipeline.fence.set(fe.enabled, fe.north_min_cm, fe.north_max_cm, fe.east_min_cm, fe.east_max_cm,
+                          fe.margin_cm)
     best = None
-    states = []
+    painted_before = 0
     for k, (f, now) in enumerate(frames):
         occ = sum(1 for c in ep.pipeline.grid.cert if c)
         m = P.unpack_payload(P.MSG_SENSOR, f[P.HEADER_LEN:-P.CRC_LEN])
         echoes = sum(1 for i in range(P.SONARS)
                      if m.sonar_fresh & (1 << i) and m.range_cm[i] not in (0, 0xFFFF))
-        # the heaviest map of the flight among the steps where at least 3 fresh sonars echo
-        if k > 0 and echoes >= 3 and (best is None or occ > best[0]):
-            best = (occ, k, copy.deepcopy(ep))
+        heavier = k > 0 and echoes >= 3 and painted_before == 0 and (best is None or occ > best[0])
+        before = copy.deepcopy(ep) if heavier else None
         ep.feed(f, now)
-        states.append(occ)
+        painted_before = ep.pipeline.fence.painted
+        # the heaviest map of the flight among the steps where at least 3 fresh sonars echo, far
+        # from the fence
+        if before is not None and painted_before == 0:
+            best = (occ, k, before)
     occ, k, ep_k = best
     frame, now = frames[k]
     typical, tinfo = snapshot(ep_k, frame, now)
@@ -146,6 +160,8 @@ def typical_and_worst(world="thesis"):
     m.gps_seq = (p.last_gps_seq + 1) & 0xFF
     m.lat_e7 = p.nav._last_lat_e7 + 20
     m.lon_e7 = p.nav._last_lon_e7 + 20
+    # the vehicle in the fence's north-east corner (margin 0): both lines within a cell of it
+    p.fence.set(1, p.x_cm - 5000, p.x_cm, p.y_cm - 5000, p.y_cm, 0)
     wframe = P.frame(P.MSG_SENSOR, 0, P.pack_payload(m))
     worst, winfo = snapshot(w, wframe, now)
     winfo.update({"world": world, "derived_from_step": k})

@@ -68,15 +68,15 @@ def generate(overrides=None, preset=None):
             default = getattr(stage, name)
             cname = ("%s_%s" % (group, name)).upper()
             if isinstance(default, bool):
-                w("constexpr bool %s = %s;  // %s" % (cname, "true" if default else "false", unit))
+                w(("constexpr bool %s = %s;" % (cname, "true" if default else "false")) + ("  // %s" % unit if unit else ""))
             elif isinstance(default, str):
                 for k, v in enumerate(lo):
                     w("constexpr uint8_t %s_%s = %d;" % (cname, v.upper().replace("-", "_"), k))
                 w("constexpr uint8_t %s = %d;  // \"%s\"" % (cname, list(lo).index(default), default))
             elif isinstance(default, int):
-                w("constexpr int32_t %s = %d;  // %s" % (cname, default, unit))
+                w(("constexpr int32_t %s = %d;" % (cname, default)) + ("  // %s" % unit if unit else ""))
             else:
-                w("constexpr float %s = %s;  // %s" % (cname, c_float(default), unit))
+                w(("constexpr float %s = %s;" % (cname, c_float(default))) + ("  // %s" % unit if unit else ""))
         w("")
     w("}  // namespace params")
     return "\n".join(L) + "\n"

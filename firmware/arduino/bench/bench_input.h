@@ -41,6 +41,9 @@ struct BenchInput {
     uint8_t cert[tables::GLOBAL_SIZE * tables::GLOBAL_SIZE];
     int32_t prev_direction_cdeg;
     uint8_t blocked_state[tables::VFH_SECTORS];
+    uint8_t fence_enabled;
+    uint16_t fence_margin_cm;
+    int32_t fence_north_min_cm, fence_north_max_cm, fence_east_min_cm, fence_east_max_cm;
     uint16_t stage_ranges_cm[tables::SONAR_COUNT];
     int32_t stage_x_cm, stage_y_cm, stage_yaw_cdeg;
     uint8_t expect_command[proto::COMMAND_LEN];

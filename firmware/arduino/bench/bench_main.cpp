@@ -1,8 +1,10 @@
 // Cycle benchmark on the ATmega2560 (simavr, tools/avr_bench.py). For each input (typical,
 // worst) the pipeline state is loaded from flash and each stage runs once between two GPIOR0
 // marks, with interrupts off (no Timer0 or UART interrupt inside a measured section):
-//   mark 10*set + 2*stage + 1 before, + 2 after; stages: 0 ahrs, 1 local_grid, 2 global_grid,
-//   3 vfh, 4 full_step; set 1 = typical, 2 = worst; 200/201 bracket an empty section (overhead).
+//   mark 20*set + 2*stage + 1 before, + 2 after; stages: 0 ahrs, 1 local_grid, 2 global_grid,
+//   3 fence, 4 vfh, 5 full_step; set 1 = typical, 2 = worst; 61/62 the fence paint with the
+//   vehicle boxed in (a box narrower than a cell: every cell but the few around it painted);
+//   200/201 bracket an empty section (overhead).
 // The full step is then checked against the COMMAND shared_algos computed for that input, and
 // the stack high-water mark is measured by painting. Results as text lines on UART0; 255 ends.
 #include <avr/io.h>
@@ -105,11 +107,13 @@ static void load(const BenchInput *src)
     memcpy(p.grid.cert, in.cert, sizeof(p.grid.cert));
     p.vfh.prev_direction_cdeg = in.prev_direction_cdeg;
     memcpy(p.vfh.blocked_state, in.blocked_state, sizeof(p.vfh.blocked_state));
+    p.fence.set(in.fence_enabled, in.fence_north_min_cm, in.fence_north_max_cm, in.fence_east_min_cm,
+                in.fence_east_max_cm, in.fence_margin_cm);
 }
 
 static void run_set(uint8_t set, const BenchInput *src, const char *name)
 {
-    const uint8_t base = (uint8_t)(10 * set);
+    const uint8_t base = (uint8_t)(20 * set);
     proto::SensorMsg m;
 
     // ahrs: one update on this step's IMU sample
@@ -143,19 +147,24 @@ static void run_set(uint8_t set, const BenchInput *src, const char *name)
     MARK(base + 5);
     p.grid.update(p.local, in.stage_x_cm, in.stage_y_cm, in.stage_yaw_cdeg);
     MARK(base + 6);
-    // VFH on the updated grid
+    // the fence painted into it
     MARK(base + 7);
-    p.vfh.step(p.grid.cert, in.stage_yaw_cdeg, in.stage_yaw_cdeg);
+    p.fence.paint(p.grid, in.stage_x_cm, in.stage_y_cm);
     MARK(base + 8);
+    const uint16_t painted = p.fence.painted;
+    // VFH on the updated grid
+    MARK(base + 9);
+    p.vfh.step(p.grid.cert, in.stage_yaw_cdeg, in.stage_yaw_cdeg);
+    MARK(base + 10);
     sei();
 
     // the whole step from the loaded state
     load(src);
     proto::unpack(in.sensor, m);
     cli();
-    MARK(base + 9);
+    MARK(base + 11);
     pipeline.step(m, in.now_us);
-    MARK(base + 10);
+    MARK(base + 12);
     sei();
     proto::CommandMsg c;
     pipeline.fill_command(c, m.t_us);
@@ -164,6 +173,29 @@ static void run_set(uint8_t set, const BenchInput *src, const char *name)
     puts_(name);
     puts_(memcmp(got, in.expect_command, sizeof(got)) == 0 ? " command matches shared_algos\n"
                                                            : " command DIFFERS from shared_algos\n");
+    puts_(name);
+    puts_(" fence painted ");
+    put_u32(painted);
+    put('\n');
+}
+
+// the fence's most cells: a box narrower than a cell around the vehicle (both lines of each axis
+// moved out to one cell beyond it), on the worst input's recentred grid
+static void run_fence_boxed(const BenchInput *src)
+{
+    load(src);
+    Pipeline &p = pipeline;
+    p.local.update(in.stage_ranges_cm);
+    p.grid.update(p.local, in.stage_x_cm, in.stage_y_cm, in.stage_yaw_cdeg);
+    p.fence.set(1, in.stage_x_cm - 10, in.stage_x_cm + 10, in.stage_y_cm - 10, in.stage_y_cm + 10, 0);
+    cli();
+    MARK(61);
+    p.fence.paint(p.grid, in.stage_x_cm, in.stage_y_cm);
+    MARK(62);
+    sei();
+    puts_("boxed fence painted ");
+    put_u32(p.fence.painted);
+    put('\n');
 }
 
 int main()
@@ -175,6 +207,7 @@ int main()
     sei();
     run_set(1, &BENCH_TYPICAL, "typical");
     run_set(2, &BENCH_WORST, "worst");
+    run_fence_boxed(&BENCH_WORST);
     puts_("stack ");
     put_u32(stack_high_water());
     puts_("\nstatic ");

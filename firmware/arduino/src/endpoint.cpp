@@ -7,7 +7,7 @@
 
 using namespace proto;
 
-static const uint8_t ACCEPT[] = { MSG_PING, MSG_SENSOR, MSG_REQUEST, MSG_RESET };
+static const uint8_t ACCEPT[] = { MSG_PING, MSG_SENSOR, MSG_REQUEST, MSG_RESET, MSG_FENCE };
 
 void BoardEndpoint::init(FrameWriter::PutFn put, void *ctx, uint8_t kind)
 {
@@ -85,6 +85,7 @@ void BoardEndpoint::handle(uint32_t now_us)
         case REQ_STATUS: send_status(); break;
         case REQ_GRID: send_grid(); break;
         case REQ_TIMING: send_timing(); break;
+        case REQ_FENCE: send_fence(); break;
         default: bad_payload_error(MSG_REQUEST); break;
         }
         break;
@@ -94,6 +95,15 @@ void BoardEndpoint::handle(uint32_t now_us)
         else
             bad_payload_error(MSG_RESET);
         break;
+    case MSG_FENCE: {
+        FenceMsg f;
+        unpack(p, f);
+        if (pipeline.fence.set(f.enabled, f.north_min_cm, f.north_max_cm, f.east_min_cm, f.east_max_cm, f.margin_cm))
+            send_fence();
+        else
+            bad_payload_error(MSG_FENCE);   // the fence in force is kept
+        break;
+    }
     default:
         break;
     }
@@ -229,4 +239,19 @@ void BoardEndpoint::send_timing()
     uint8_t buf[TIMING_LEN];
     pack(t, buf);
     out.frame(MSG_TIMING, buf, TIMING_LEN);
+}
+
+void BoardEndpoint::send_fence()
+{
+    const Fence &f = pipeline.fence;
+    FenceStateMsg m;
+    m.enabled = f.enabled;
+    m.margin_cm = (uint16_t)f.margin_cm;   // & 0xFFFF
+    m.north_min_cm = f.north_min_cm;
+    m.north_max_cm = f.north_max_cm;
+    m.east_min_cm = f.east_min_cm;
+    m.east_max_cm = f.east_max_cm;
+    uint8_t buf[FENCE_STATE_LEN];
+    pack(m, buf);
+    out.frame(MSG_FENCE_STATE, buf, FENCE_STATE_LEN);
 }

@@ -1,6 +1,8 @@
 // The board endpoint: bytes in, bytes out (mirror of shared_algos/endpoint.py).
 //   SENSOR -> one pipeline step -> COMMAND (+ TIMING every timing_every steps)
-//   PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING; RESET -> clear map and home
+//   PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE; RESET -> clear map
+//   and home (the fence stays); FENCE -> set the geofence (fence.h) -> FENCE_STATE, or one ERROR
+//   bad_payload (detail MSG_FENCE) for a bad box, keeping the fence in force
 //   each rejection -> one ERROR frame with the running count; STATUS carries every counter
 //   tick(now_us): sensor watchdog, a hover COMMAND every stale_period_us while input is stale
 // Replies go out through a FrameWriter (the caller's byte sink): nothing is buffered here.
@@ -40,6 +42,7 @@ struct BoardEndpoint {
     void send_grid();
     void send_timing();
     void send_command();
+    void send_fence();
 
   private:
     void handle(uint32_t now_us);

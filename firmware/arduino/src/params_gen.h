@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0x0327;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0xa781;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -87,6 +87,14 @@ constexpr uint8_t GLOBAL_GRID_HIT_SCALING_CONSTANT = 0;
 constexpr uint8_t GLOBAL_GRID_HIT_SCALING_SHARE = 1;
 constexpr uint8_t GLOBAL_GRID_HIT_SCALING = 0;  // "constant"
 constexpr int32_t GLOBAL_GRID_OCC_HIT_MIN = 40;  // 1/255
+
+// fence (FenceSettings)
+constexpr int32_t FENCE_ENABLED = 0;
+constexpr int32_t FENCE_NORTH_MIN_CM = -10000;  // cm
+constexpr int32_t FENCE_NORTH_MAX_CM = 10000;  // cm
+constexpr int32_t FENCE_EAST_MIN_CM = -10000;  // cm
+constexpr int32_t FENCE_EAST_MAX_CM = 10000;  // cm
+constexpr int32_t FENCE_MARGIN_CM = 0;  // cm
 
 // vfh (VfhSettings)
 constexpr uint8_t VFH_PROFILE_THESIS = 0;

@@ -49,6 +49,7 @@ void Pipeline::init()
     }
     strategy.init(cals);
     vfh.init();
+    fence.init();
     for (uint8_t k = 0; k < 4; k++)
         out_us[k] = pilot_us[k] = pilot_raw_us[k] = 0;
     for (uint8_t k = 0; k < 6; k++)
@@ -275,6 +276,7 @@ uint8_t Pipeline::step(const SensorMsg &m, uint32_t now_us)
     const uint32_t t2 = cycle_clock_cycles();
     timing[1] = t2 - t1;
     grid.update(local, x_cm, y_cm, yc);
+    fence.paint(grid, x_cm, y_cm);
     const uint32_t t3 = cycle_clock_cycles();
     timing[2] = t3 - t2;
     // VFH target = heading + a share of the pilot's yaw stick (eq. 4.7), so the valley nearest the

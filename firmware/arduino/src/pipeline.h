@@ -1,5 +1,5 @@
 // The per-step pipeline (thesis 1.3; mirror of shared_algos/pipeline.py):
-// attitude -> dead reckoning -> sonars -> local grid -> global grid -> VFH -> RC -> strategy.
+// attitude -> dead reckoning -> sonars -> local grid -> global grid -> fence -> VFH -> RC -> strategy.
 // Input is the protocol's SENSOR message in HIL and FLIGHT alike; flags are protocol FLAG_* bits.
 // Stage times come from cycle_clock (CPU cycles) on the AVR, 0 on the host.
 #pragma once
@@ -10,6 +10,7 @@
 #include "nav.h"
 #include "local_grid.h"
 #include "global_grid.h"
+#include "fence.h"
 #include "vfh.h"
 #include "strategy.h"
 #if defined(AVOID_LITERAL)
@@ -34,6 +35,7 @@ struct Pipeline {
     GlobalGrid grid;
     Vfh vfh;
 #endif
+    Fence fence;                   // set from the fence.* settings in init(); reset() keeps it
     Strategy strategy;
     RcCalibration cals[4];
 

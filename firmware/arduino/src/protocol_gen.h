@@ -16,16 +16,19 @@ constexpr uint8_t MSG_PING = 1;
 constexpr uint8_t MSG_SENSOR = 16;
 constexpr uint8_t MSG_REQUEST = 48;
 constexpr uint8_t MSG_RESET = 49;
+constexpr uint8_t MSG_FENCE = 50;
 constexpr uint8_t MSG_HELLO = 2;
 constexpr uint8_t MSG_COMMAND = 32;
 constexpr uint8_t MSG_TIMING = 33;
 constexpr uint8_t MSG_STATUS = 34;
 constexpr uint8_t MSG_ERROR = 35;
 constexpr uint8_t MSG_GRID = 36;
+constexpr uint8_t MSG_FENCE_STATE = 37;
 constexpr uint8_t REQ_HELLO = 1;
 constexpr uint8_t REQ_STATUS = 2;
 constexpr uint8_t REQ_GRID = 3;
 constexpr uint8_t REQ_TIMING = 4;
+constexpr uint8_t REQ_FENCE = 5;
 constexpr uint8_t IMU_GYRO_FS_MASK = 3;
 constexpr uint8_t IMU_ACCEL_FS_SHIFT = 2;
 constexpr uint8_t IMU_ACCEL_FS_MASK = 12;
@@ -386,6 +389,39 @@ inline void pack(const GridMsg &m, uint8_t *p) {
     for (uint16_t i = 0; i < 288; i++) wr_u8(p + 5 + 1 * i, (uint8_t)m.cert_nibbles[i]);
 }
 
+// FENCE_STATE (0x25, board->host): 19 payload bytes
+constexpr uint16_t FENCE_STATE_LEN = 19;
+constexpr uint16_t FENCE_STATE_ENABLED_OFFSET = 0;  // uint8_t
+constexpr uint16_t FENCE_STATE_MARGIN_CM_OFFSET = 1;  // uint16_t
+constexpr uint16_t FENCE_STATE_NORTH_MIN_CM_OFFSET = 3;  // int32_t
+constexpr uint16_t FENCE_STATE_NORTH_MAX_CM_OFFSET = 7;  // int32_t
+constexpr uint16_t FENCE_STATE_EAST_MIN_CM_OFFSET = 11;  // int32_t
+constexpr uint16_t FENCE_STATE_EAST_MAX_CM_OFFSET = 15;  // int32_t
+struct FenceStateMsg {
+    uint8_t enabled;  // 1 = fence on, 0 = off (shared_algos.fence)
+    uint16_t margin_cm;  // the painted wall stands this far inside the box, cm
+    int32_t north_min_cm;  // box south edge, north from home, cm
+    int32_t north_max_cm;  // box north edge, north from home, cm
+    int32_t east_min_cm;  // box west edge, east from home, cm
+    int32_t east_max_cm;  // box east edge, east from home, cm
+};
+inline void unpack(const uint8_t *p, FenceStateMsg &m) {
+    m.enabled = rd_u8(p + 0);
+    m.margin_cm = rd_u16(p + 1);
+    m.north_min_cm = rd_i32(p + 3);
+    m.north_max_cm = rd_i32(p + 7);
+    m.east_min_cm = rd_i32(p + 11);
+    m.east_max_cm = rd_i32(p + 15);
+}
+inline void pack(const FenceStateMsg &m, uint8_t *p) {
+    wr_u8(p + 0, (uint8_t)m.enabled);
+    wr_u16(p + 1, (uint16_t)m.margin_cm);
+    wr_u32(p + 3, (uint32_t)m.north_min_cm);
+    wr_u32(p + 7, (uint32_t)m.north_max_cm);
+    wr_u32(p + 11, (uint32_t)m.east_min_cm);
+    wr_u32(p + 15, (uint32_t)m.east_max_cm);
+}
+
 // REQUEST (0x30, host->board): 1 payload bytes
 constexpr uint16_t REQUEST_LEN = 1;
 constexpr uint16_t REQUEST_WHAT_OFFSET = 0;  // uint8_t
@@ -412,6 +448,39 @@ inline void pack(const ResetMsg &m, uint8_t *p) {
     wr_u8(p + 0, (uint8_t)m.what);
 }
 
+// FENCE (0x32, host->board): 19 payload bytes
+constexpr uint16_t FENCE_LEN = 19;
+constexpr uint16_t FENCE_ENABLED_OFFSET = 0;  // uint8_t
+constexpr uint16_t FENCE_MARGIN_CM_OFFSET = 1;  // uint16_t
+constexpr uint16_t FENCE_NORTH_MIN_CM_OFFSET = 3;  // int32_t
+constexpr uint16_t FENCE_NORTH_MAX_CM_OFFSET = 7;  // int32_t
+constexpr uint16_t FENCE_EAST_MIN_CM_OFFSET = 11;  // int32_t
+constexpr uint16_t FENCE_EAST_MAX_CM_OFFSET = 15;  // int32_t
+struct FenceMsg {
+    uint8_t enabled;  // 1 = fence on, 0 = off (shared_algos.fence)
+    uint16_t margin_cm;  // the painted wall stands this far inside the box, cm
+    int32_t north_min_cm;  // box south edge, north from home, cm
+    int32_t north_max_cm;  // box north edge, north from home, cm
+    int32_t east_min_cm;  // box west edge, east from home, cm
+    int32_t east_max_cm;  // box east edge, east from home, cm
+};
+inline void unpack(const uint8_t *p, FenceMsg &m) {
+    m.enabled = rd_u8(p + 0);
+    m.margin_cm = rd_u16(p + 1);
+    m.north_min_cm = rd_i32(p + 3);
+    m.north_max_cm = rd_i32(p + 7);
+    m.east_min_cm = rd_i32(p + 11);
+    m.east_max_cm = rd_i32(p + 15);
+}
+inline void pack(const FenceMsg &m, uint8_t *p) {
+    wr_u8(p + 0, (uint8_t)m.enabled);
+    wr_u16(p + 1, (uint16_t)m.margin_cm);
+    wr_u32(p + 3, (uint32_t)m.north_min_cm);
+    wr_u32(p + 7, (uint32_t)m.north_max_cm);
+    wr_u32(p + 11, (uint32_t)m.east_min_cm);
+    wr_u32(p + 15, (uint32_t)m.east_max_cm);
+}
+
 // payload length of a message type, 0xFFFF for an unknown type
 inline uint16_t payload_len(uint8_t msg_type) {
     switch (msg_type) {
@@ -423,8 +492,10 @@ inline uint16_t payload_len(uint8_t msg_type) {
     case 0x22: return 24;
     case 0x23: return 5;
     case 0x24: return 293;
+    case 0x25: return 19;
     case 0x30: return 1;
     case 0x31: return 1;
+    case 0x32: return 19;
     default: return 0xFFFF;
     }
 }

@@ -12,6 +12,9 @@
 //   'V' vfh step: cert[576], target_cdeg i32, heading_cdeg i32 -> direction i32, k_n i16, k_f i16,
 //       blocked, steer, wide_count, valley_count (u8), hist i32[24], smooth i32[24], free[24],
 //       near_cm i16, near_sector i8
+//   'F' fence set + paint: enabled u8, north_min, north_max, east_min, east_max, margin, x_cm, y_cm,
+//       origin_n, origin_e (i32), cert[576] -> set accepted u8, painted u16, enabled u8, cert[576]
+//       (the fence persists: a refused set keeps the one in force, as Fence.set's ValueError does)
 //   'R' endpoint init (board kind u8) -> (empty)
 //   'E' endpoint feed: now_us u32, bytes -> the reply bytes
 //   'T' endpoint tick: now_us u32 -> the reply bytes
@@ -26,6 +29,7 @@
 #include "protocol.h"
 #include "local_grid.h"
 #include "global_grid.h"
+#include "fence.h"
 #include "vfh.h"
 #include "endpoint.h"
 #include "ahrs.h"
@@ -83,6 +87,7 @@ static uint8_t in_buf[700];
 static LocalGrid local;
 static GlobalGrid global;
 static Vfh vfh;
+static Fence fence;
 static BoardEndpoint endpoint;
 static Ahrs ahrs;
 static CascadePid pid;
@@ -128,6 +133,7 @@ int main()
     endpoint.init(reply_put, nullptr, proto::BOARD_AVR);
     global.reset(0, 0);
     vfh.init();
+    fence.init();
     ahrs.reset();
     pid.init(0);
     for (;;) {
@@ -196,6 +202,22 @@ int main()
             p[2] = (uint8_t)vfh.near_sector;
             p += 3;
             reply_len = (uint16_t)(p - reply);
+            break;
+        }
+        case 'F': {
+            int32_t v[9];
+            for (uint8_t i = 0; i < 9; i++)
+                v[i] = (int32_t)get_u32(in_buf + 1 + 4 * i);
+            const bool ok = fence.set(in_buf[0], v[0], v[1], v[2], v[3], v[4]);
+            global.origin_n = v[7];
+            global.origin_e = v[8];
+            memcpy(global.cert, in_buf + 37, sizeof(global.cert));
+            const uint16_t n = fence.paint(global, v[5], v[6]);
+            reply[0] = ok ? 1 : 0;
+            put_u16(reply + 1, n);
+            reply[3] = fence.enabled;
+            memcpy(reply + 4, global.cert, sizeof(global.cert));
+            reply_len = 4 + sizeof(global.cert);
             break;
         }
         case 'R':
