@@ -60,6 +60,12 @@ def _box(rng):
         else:
             v[3], v[4] = 500, -500
         return tuple(v)
+    if kind == 3:      # the lines on cell centres (n * cell + cell/2), or one cm either side
+        cell = CFG.global_grid.cell_cm
+        on = lambda: cell * rng.randrange(-60, 60) + cell // 2 + rng.choice((-1, 0, 1))  # noqa: E731
+        nmin, emin = on(), on()
+        return 1, nmin, nmin + cell * rng.randrange(1, 40) + rng.choice((-1, 0, 1)), emin, \
+            emin + cell * rng.randrange(1, 40) + rng.choice((-1, 0, 1)), 0
     nmin = rng.randrange(-6000, 3000)
     emin = rng.randrange(-6000, 3000)
     nspan = rng.randrange(60, 8000)
@@ -75,8 +81,11 @@ def _position(rng, box):
     nmin, nmax = sorted((clamp(nmin), clamp(nmax)))
     emin, emax = sorted((clamp(emin), clamp(emax)))
     m = min(max(m, 0), 2000)
-    kind = rng.randrange(6)
-    if kind == 0:      # a corner (inside, on it, or just beyond)
+    kind = rng.randrange(7)
+    if kind == 5:      # on a whole cell (or one cm either side)
+        x = 80 * rng.randrange(-80, 80) + rng.choice((-1, 0, 1))
+        y = 80 * rng.randrange(-80, 80) + rng.choice((-1, 0, 1))
+    elif kind == 0:    # a corner (inside, on it, or just beyond)
         x = rng.choice((nmin + m, nmax - m)) + rng.randrange(-120, 121)
         y = rng.choice((emin + m, emax - m)) + rng.randrange(-120, 121)
     elif kind == 1:    # beyond the box: a breach
@@ -91,7 +100,7 @@ def _position(rng, box):
     return max(-LIMIT, min(LIMIT, x)), max(-LIMIT, min(LIMIT, y))
 
 
-def fence_vectors(seed=21, n=400):
+def fence_vectors(seed=21, n=600):
     rng = random.Random(seed)
     f = Fence(CFG.fence)
     g = GlobalGrid(CFG.global_grid, CFG.local_grid)
