@@ -51,14 +51,27 @@ PRESETS = {
         # VFH target from the pilot's yaw stick: the valley nearest the pilot's intent
         "pipeline.target_yaw_gain_pct": 100,
         # a smaller active window (the sonars see 4-7.65 m; a 9.6 m window made walls block from
-        # 8 m away) and lighter smoothing (l = 5 of 24 sectors spreads one obstacle over 165 deg)
+        # 8 m away)
         "vfh.window_cm": 480,
-        "vfh.smoothing_l": 2,
+        # VFH+ obstacle enlargement (vehicle radius + safety margin) instead of smoothing: l = 5
+        # of 24 sectors spreads one obstacle over 165 deg and hides 4 m gaps; enlargement widens
+        # a cell only by asin(r / d). Two thresholds (VFH+ hysteresis). The selection stays the
+        # thesis's (cost weights 0) with the side commitment below; a valley of 4 sectors
+        # (60 deg) or more counts as wide
+        "vfh.profile": "vfh_plus",
+        "vfh.smoothing_l": 0,
+        "vfh.cost_target_mu1": 0,
+        "vfh.cost_heading_mu2": 0,
+        "vfh.cost_previous_mu3": 0,
+        "vfh.wide_valley_sectors": 3,
         # keep going round the same side of an obstacle (stops left/right flip-flops at walls)
         "vfh.side_hysteresis_sectors": 4,
         # a hit needs 40/255 of an echo arc in the cell (thesis 3.2.1 probability): a 60 deg
         # MB1240 arc at 5 m, spread over ~7 cells, no longer paints ghost walls across gaps
         "global_grid.occ_hit_min": 40,
+        # the geofence's painted wall stands 1 m inside the box: the board's position drifts
+        # with the GPS (NEO-6M 2.5 m CEP) relative to the home fix (ArduPilot FENCE_MARGIN: 2 m)
+        "fence.margin_cm": 100,
         # Borenstein's speed control, ArduPilot's lean-away, the pilot's own drift corrections
         # kept under the steering, and the pilot's yaw while hovering (to look around)
         "strategy.slow_pct": 100,

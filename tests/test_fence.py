@@ -154,7 +154,7 @@ def test_pipeline_sees_the_fence_as_a_wall():
     """Hovering 1.5 m from the north edge with no sonar data: VFH is blocked ahead (north), and
     the nearest-obstacle report points at the fence, three cells north."""
     cfg = Config({"fence.enabled": 1, "fence.north_max_cm": 1000, "fence.north_min_cm": -1000,
-                  "fence.east_min_cm": -1000, "fence.east_max_cm": 1000})
+                  "fence.east_min_cm": -1000, "fence.east_max_cm": 1000, "fence.margin_cm": 0})
     from shared_algos.pipeline import Pipeline
     p = Pipeline(cfg)
     p.local.update([RANGE_INVALID] * SonarLayout().count)

@@ -321,3 +321,37 @@ def test_main_py_break_in_during_the_boot_grace(tmp_path):
             proc.kill()
             proc.wait()
         os.close(master)
+
+
+def test_strip_doc_texts_blanks_only_the_documentation_and_keeps_lines():
+    """The board build blanks the parameter and protocol tables' documentation texts: every
+    module still compiles, keeps its line numbers, and its tables keep their shape; the
+    settings' names, units, defaults and limits are untouched."""
+    import ast
+    root = os.path.join(fw_env.ROOT, "shared_algos")
+    seen = 0
+    for name in sorted(os.listdir(root)):
+        if not name.endswith(".py"):
+            continue
+        with open(os.path.join(root, name), encoding="utf-8") as f:
+            src = f.read()
+        out = F.strip_doc_texts(src)
+        assert out.count("\n") == src.count("\n"), name
+        compile(out, name, "exec")
+        if out != src:
+            seen += 1
+        for node in ast.walk(ast.parse(out)):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "param" and len(node.args) == 8:
+                assert node.args[5].value == "" and node.args[7].value == ""
+                assert isinstance(node.args[0].value, str) and node.args[0].value
+    assert seen >= 10   # every stage's PARAMS and the protocol tables
+    src = open(os.path.join(root, "protocol.py"), encoding="utf-8").read()
+    out = F.strip_doc_texts(src)
+    ns_src, ns_out = {}, {}
+    exec(compile(src, "protocol.py", "exec"), ns_src)
+    exec(compile(out, "protocol.py", "exec"), ns_out)
+    for t in ns_src["MESSAGES"]:
+        a = ns_src["MESSAGES"][t][1]
+        b = ns_out["MESSAGES"][t][1]
+        assert [r[:3] for r in a] == [r[:3] for r in b] and all(r[3] == "" for r in b)
+    assert ns_out["PAYLOAD_LEN"] == ns_src["PAYLOAD_LEN"]

@@ -85,7 +85,8 @@ def test_thesis_preset_reproduces_the_literal_settings():
     c = Config(preset="thesis")
     assert (c.pipeline.target_yaw_gain_pct, c.strategy.slow_pct, c.strategy.brake_distance_cm) == (0, 0, 0)
     assert (c.vfh.window_cm, c.vfh.smoothing_l, c.strategy.roll_blend) == (0, 5, "replace")
-    assert c.vfh.profile == "thesis" and Config().vfh.profile == "thesis"
+    assert c.vfh.profile == "thesis" and c.fence.enabled == 0
+    assert (Config().vfh.profile, Config().vfh.smoothing_l) == ("vfh_plus", 0)   # the project preset
     # the stage classes' own defaults are the thesis too
     from shared_algos.strategy import StrategySettings
     from shared_algos.vfh import VfhSettings

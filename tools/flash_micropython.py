@@ -7,7 +7,8 @@
     make flash-micropython PORT=/dev/ttyACM0 [CONFIG=my.json]
 
 1. Compiles every shared_algos and firmware module to .mpy with mpy-cross (the pinned 1.27; the
-   board must run MicroPython 1.27, .mpy version 6). Board layout:
+   board must run MicroPython 1.27, .mpy version 6), after blanking the documentation texts of
+   the parameter and protocol tables (``strip_doc_texts``). Board layout:
        /main.py                 the entry point (source: MicroPython runs main.py, not main.mpy)
        /config.json             the config (fwapp/config.py lists every field)
        /lib/shared_algos/*.mpy  the core
@@ -50,6 +51,46 @@ def _tool(name):
     return found
 
 
+def strip_doc_texts(source):
+    """The source with the texts a board never reads replaced by "": the section and doc of every
+    ``param(...)`` row (shared_algos._settings) and the meaning column of every ``*_FIELDS``
+    table (shared_algos.protocol). They only feed docs/parameters.md and docs/protocol.md, which
+    CPython generates, but an .mpy keeps every string constant of a module alive (about 10 KB of
+    a Pico's heap). Line numbers are kept, so a board's tracebacks point at the real lines."""
+    import ast
+    tree = ast.parse(source)
+    spans = []
+
+    def text(node):
+        return isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value != ""
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "param" \
+                and len(node.args) == 8:
+            for i in (5, 7):
+                if text(node.args[i]):
+                    spans.append(node.args[i])
+        elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) \
+                and node.targets[0].id.endswith("_FIELDS") and isinstance(node.value, ast.Tuple):
+            for row in node.value.elts:
+                if isinstance(row, ast.Tuple) and len(row.elts) == 4 and text(row.elts[3]):
+                    spans.append(row.elts[3])
+    lines = source.splitlines(True)
+    starts = [0]
+    for ln in lines:
+        starts.append(starts[-1] + len(ln))
+
+    def offset(lineno, col):   # ast columns are UTF-8 byte offsets
+        return starts[lineno - 1] + len(lines[lineno - 1].encode("utf-8")[:col].decode("utf-8"))
+
+    out = source
+    for n in sorted(spans, key=lambda n: (n.lineno, n.col_offset), reverse=True):
+        a = offset(n.lineno, n.col_offset)
+        b = offset(n.end_lineno, n.end_col_offset)
+        out = out[:a] + '""' + "\n" * out[a:b].count("\n") + out[b:]
+    return out
+
+
 def build(out_dir=DEFAULT_BUILD, config=None):
     """Compile everything into ``out_dir`` (wiped first); returns out_dir. ``config``: a dict
     written as config.json (None: no config file, the firmware uses its defaults)."""
@@ -64,9 +105,15 @@ def build(out_dir=DEFAULT_BUILD, config=None):
         for name in sorted(os.listdir(src)):
             if not name.endswith(".py"):
                 continue
+            with open(os.path.join(src, name), encoding="utf-8") as f:
+                text = strip_doc_texts(f.read())
+            stripped = os.path.join(dst, name)
+            with open(stripped, "w", encoding="utf-8") as f:
+                f.write(text)
             proc = subprocess.run([mpy_cross, "-o", os.path.join(dst, name[:-3] + ".mpy"),
-                                   "-s", "%s/%s" % (pkg, name), os.path.join(src, name)],
+                                   "-s", "%s/%s" % (pkg, name), stripped],
                                   capture_output=True, text=True)
+            os.remove(stripped)
             if proc.returncode != 0:
                 errors.append("%s/%s: %s" % (pkg, name, (proc.stderr or proc.stdout).strip()))
     if errors:
