@@ -11,6 +11,8 @@ endpoint's defaults (timing_every, stale_period_us).
     python tools/gen_params_cpp.py [--check]
     python tools/gen_params_cpp.py --set ahrs.declination_deg=-4.6 [--set ...]   # a site build
     python tools/gen_params_cpp.py --preset thesis     # with gen_tables_cpp.py --preset thesis
+    python tools/gen_params_cpp.py --out DIR ...        # write DIR/params_gen.h instead (a config
+                                                        # variant build: tools/simavr/sim.py build_config)
 
 The firmware has no runtime parameters: a board configured for a site (its magnetic declination,
 say) is built from a header generated with --set overrides (shared_algos.params.Config checks
@@ -101,6 +103,13 @@ def parse_preset(argv):
     return argv[argv.index("--preset") + 1] if "--preset" in argv and argv.index("--preset") + 1 < len(argv) else None
 
 
+def parse_out(argv, default):
+    """--out DIR: the header goes to DIR (same file name) instead of firmware/arduino/src."""
+    if "--out" in argv and argv.index("--out") + 1 < len(argv):
+        return os.path.join(argv[argv.index("--out") + 1], os.path.basename(default))
+    return default
+
+
 def main(argv):
     sets = parse_sets(argv)
     preset = parse_preset(argv)
@@ -109,9 +118,10 @@ def main(argv):
     except ValueError as e:
         sys.stderr.write("gen_params_cpp: %s\n" % e)
         return 2
-    if sets or preset:
+    out = parse_out(argv, OUT)
+    if (sets or preset) and out == OUT:
         sys.stderr.write("gen_params_cpp: build with preset %s and %s (do not commit this header)\n" % (preset, sets))
-    return write_or_check(OUT, text, "--check" in argv)
+    return write_or_check(out, text, "--check" in argv)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,10 @@ single source of truth), in PROGMEM, plus their scalar constants.
 
 Tables: trig.SIN_Q14_DEG; the sonar layout; local_grid.LocalGrid.tables(); vfh.Vfh.tables().
 Definitions are compiled once (tables.cpp defines TABLES_DEFINE before including the header).
+Preprocessor constants (TABLES_*) choose code paths at compile time, e.g. the VFH+ enlargement
+histogram (TABLES_VFH_ENLARGE) instead of the thesis's one, whose tables are then not emitted.
+
+    python tools/gen_tables_cpp.py --out DIR ...   # write DIR/tables_gen.h (a config variant build)
 """
 import os
 import sys
@@ -28,8 +32,13 @@ def ctype(values):
 
 class Out:
     def __init__(self):
+        self.macros = []
         self.decl = []
         self.defs = []
+
+    def macro(self, name, value, comment=""):
+        """A preprocessor constant, for code paths chosen with #if (C++11 has no `if constexpr`)."""
+        self.macros.append("#define %s %d%s" % (name, value, ("  // " + comment) if comment else ""))
 
     def const(self, name, value, comment=""):
         t = "int32_t" if value < 0 or value > 0xFFFF else ("uint16_t" if value > 0xFF else "uint8_t")
@@ -133,6 +142,9 @@ def generate(overrides=None, preset=None):
     o.const("VFH_WIDE_VALLEY_SECTORS", cfg.vfh.wide_valley_sectors)
     o.const("VFH_S_MAX", cfg.vfh.s_max)
     o.const("VFH_PLUS", 1 if v.plus else 0, "profile vfh_plus")
+    enlarge = bool(getattr(v, "enlarge", False))
+    o.const("VFH_ENLARGE", 1 if enlarge else 0, "VFH+ obstacle enlargement (vfh_plus with radius + margin > 0)")
+    o.macro("TABLES_VFH_ENLARGE", 1 if enlarge else 0, "the VFH+ enlargement histogram (vfh.cpp)")
     sums = [0] * vt["sectors"]
     for i, k in enumerate(vt["sector"]):
         sums[k] += vt["weight"][i]
@@ -140,12 +152,57 @@ def generate(overrides=None, preset=None):
                   % (max(sums) * g.cert_max * g.cert_max))
     o.table("VFH_SECTOR", vt["sector"], "eq. 4.3 sector of each global cell", "uint8_t")
     o.table("VFH_WEIGHT", vt["weight"], "eq. 4.1 b (d_max - d) of each global cell", "uint16_t")
-    # the AVR histogram reads one 3-byte record per cell: weight (LE 16 bit), sector * 3 (the byte
-    # offset of the sector's 24-bit sum)
-    cell3 = []
-    for i in range(len(vt["sector"])):
-        cell3 += [vt["weight"][i] & 0xFF, vt["weight"][i] >> 8, 3 * vt["sector"][i]]
-    o.table("VFH_CELL3", cell3, "per cell: weight lo, weight hi, 3 x sector", "uint8_t")
+    if not enlarge:
+        # the AVR histogram reads one 3-byte record per cell: weight (LE 16 bit), sector * 3 (the
+        # byte offset of the sector's 24-bit sum)
+        cell3 = []
+        for i in range(len(vt["sector"])):
+            cell3 += [vt["weight"][i] & 0xFF, vt["weight"][i] >> 8, 3 * vt["sector"][i]]
+        o.table("VFH_CELL3", cell3, "per cell: weight lo, weight hi, 3 x sector", "uint8_t")
+    else:
+        # VFH+ enlargement: a cell adds its m to sectors enl_lo .. enl_lo + enl_count - 1 of the
+        # doubled histogram, folded back (Vfh._histogram): sectors [first, end) modulo K, end <= 2K-1.
+        # The port adds m to a cyclic difference array (K + 1 entries): += m at `first`, -= m at
+        # `end`; a run past sector K-1 (end > K) wraps: += m also at 0 and -= m at end - K. Only
+        # cells of weight > 0 add anything (and only they can be the nearest certain cell). They
+        # are walked in index order, grouped in runs of consecutive cells:
+        #   run: start index (LE 16), n (1..255), then n records: weight (LE 16), first, end'
+        #   end' = end (<= K), or (end - K) | 0x80 for a wrapping run
+        K = vt["sectors"]
+        lo, cnt = vt["enl_lo"], vt["enl_count"]
+        sums2 = [0] * K
+        cells = []
+        for i in range(len(vt["sector"])):
+            w = vt["weight"][i]
+            for k in range(lo[i], lo[i] + cnt[i]):
+                sums2[k % K] += w
+            if w > 0:
+                e = lo[i] + cnt[i]
+                assert lo[i] < K and cnt[i] <= K and e < 2 * K
+                cells.append((i, w, lo[i], e if e <= K else ((e - K) | 0x80)))
+        runs = []
+        for c in cells:
+            if runs and runs[-1][-1][0] + 1 == c[0] and len(runs[-1]) < 255:
+                runs[-1].append(c)
+            else:
+                runs.append([c])
+        rec = []
+        for run in runs:
+            rec += [run[0][0] & 0xFF, run[0][0] >> 8, len(run)]
+            for (_i, w, first, e) in run:
+                rec += [w & 0xFF, w >> 8, first, e]
+        assert len(runs) < 256
+        bound = max(sums2) * g.cert_max * g.cert_max
+        o.decl.append("constexpr uint32_t VFH_ENL_SUM_MAX = %dUL;  // cert_max^2 x the largest enlarged "
+                      "sector's weight sum" % bound)
+        o.macro("TABLES_VFH_ENL_ACC24", 1 if bound < (1 << 24) else 0,
+                "the enlarged sector sums fit 24 bits (else 32-bit accumulators)")
+        o.table("VFH_ENL_LO", lo, "VFH+ first enlarged sector of each global cell", "uint8_t")
+        o.table("VFH_ENL_COUNT", cnt, "VFH+ number of enlarged sectors of each global cell", "uint8_t")
+        o.const("VFH_ENL_CELLS", len(cells), "cells of weight > 0")
+        o.const("VFH_ENL_RUNS", len(runs), "runs of consecutive such cells in VFH_ENL_REC")
+        o.table("VFH_ENL_REC", rec, "per run: start index lo, hi, n; per cell: weight lo, hi, first sector, "
+                "end (| 0x80: end - K, wrapping)", "uint8_t")
     # the optimised histogram walks cells sector by sector (sum order does not change integers)
     order = sorted(range(len(vt["sector"])), key=lambda i: (vt["sector"][i], i))
     order = [i for i in order if vt["weight"][i] > 0]
@@ -160,9 +217,11 @@ def generate(overrides=None, preset=None):
          "#pragma once",
          "#include <stdint.h>",
          '#include "platform.h"',
-         "",
-         "namespace tables {",
          ""]
+    L += o.macros
+    L += ["",
+          "namespace tables {",
+          ""]
     L += o.decl
     L += ["", "#ifdef TABLES_DEFINE"]
     L += o.defs
@@ -171,14 +230,14 @@ def generate(overrides=None, preset=None):
 
 
 def main(argv):
-    from tools.gen_params_cpp import parse_sets, parse_preset
+    from tools.gen_params_cpp import parse_sets, parse_preset, parse_out
     sets, preset = parse_sets(argv), parse_preset(argv)
     try:
         text = generate(sets, preset)
     except ValueError as e:
         sys.stderr.write("gen_tables_cpp: %s\n" % e)
         return 2
-    return write_or_check(OUT, text, "--check" in argv)
+    return write_or_check(parse_out(argv, OUT), text, "--check" in argv)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,11 @@
 #   bench_profile.elf             `make profile`: the benchmark with sub-stage marks (GPIOR0 100-104
 #                                 VFH phases, 110-112 global grid, 120-127 pipeline phases); run
 #                                 build/simavr/avr_harness --marks - build/avr/bench_profile.elf
+#
+# A configuration variant (headers generated with other settings, never committed) is built from a
+# copy of src/ and tests/ with HERE=DIR/ ROOT=<repo> BUILD=DIR/build on the command line
+# (tools/simavr/sim.py build_config does this; DIR/src holds that configuration's *_gen.h), and
+# CORE_BUILD=<the default build dir> to reuse its compiled Arduino core.
 MAKEFLAGS += --no-builtin-rules
 .SUFFIXES:
 
@@ -50,7 +55,9 @@ CORE_C := $(wildcard $(CORE_DIR)/*.c) $(WIRE_DIR)/utility/twi.c
 CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp) $(WIRE_DIR)/Wire.cpp
 CORE_S := $(wildcard $(CORE_DIR)/*.S)
 
-CORE_OBJS := $(patsubst %,$(BUILD)/core/%.o,$(notdir $(CORE_C) $(CORE_CPP) $(CORE_S)))
+# the Arduino core does not depend on the configuration: a variant build may reuse another's
+CORE_BUILD ?= $(BUILD)
+CORE_OBJS := $(patsubst %,$(CORE_BUILD)/core/%.o,$(notdir $(CORE_C) $(CORE_CPP) $(CORE_S)))
 vpath %.c $(CORE_DIR) $(WIRE_DIR)/utility
 vpath %.cpp $(CORE_DIR) $(WIRE_DIR)
 vpath %.S $(CORE_DIR)
@@ -64,16 +71,16 @@ bench: $(BUILD)/bench.elf $(BUILD)/bench_literal.elf
 host: $(BUILD)/vectors_host
 profile: $(BUILD)/bench_profile.elf
 
-$(BUILD)/core/%.c.o: %.c
+$(CORE_BUILD)/core/%.c.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@
-$(BUILD)/core/%.cpp.o: %.cpp
+$(CORE_BUILD)/core/%.cpp.o: %.cpp
 	@mkdir -p $(dir $@)
 	$(CXX) $(CXXFLAGS) -w -c $< -o $@
-$(BUILD)/core/%.S.o: %.S
+$(CORE_BUILD)/core/%.S.o: %.S
 	@mkdir -p $(dir $@)
 	$(CC) $(COMMON) -x assembler-with-cpp -c $< -o $@
-$(BUILD)/libcore.a: $(CORE_OBJS)
+$(CORE_BUILD)/libcore.a: $(CORE_OBJS)
 	rm -f $@
 	$(AR) rcs $@ $^
 
@@ -84,8 +91,8 @@ $(1)_OBJS := $$(patsubst $(HERE)%.cpp,$(BUILD)/$(1)/%.o,$(ALGO_SRCS) $(3))
 $(BUILD)/$(1)/%.o: $(HERE)%.cpp
 	@mkdir -p $$(dir $$@)
 	$(CXX) $(CXXFLAGS) $(APP_WARN) $(2) -c $$< -o $$@
-$(BUILD)/$(1).elf: $$($(1)_OBJS) $(BUILD)/libcore.a
-	$(CXX) $(LDFLAGS) $$($(1)_OBJS) $(BUILD)/libcore.a -lm -o $$@
+$(BUILD)/$(1).elf: $$($(1)_OBJS) $(CORE_BUILD)/libcore.a
+	$(CXX) $(LDFLAGS) $$($(1)_OBJS) $(CORE_BUILD)/libcore.a -lm -o $$@
 -include $$($(1)_OBJS:.o=.d)
 endef
 

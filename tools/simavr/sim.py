@@ -5,6 +5,8 @@
     out, marks = sim.run_file(elf, data)         # UART0 <- data, -> out; GPIOR0 marks
     with sim.PtyBoard(elf) as board:             # UART0 on a pty, through pyserial
         board.serial.write(frame); board.serial.read(n)
+    v = sim.build_config({"vfh.profile": "vfh_plus"})   # the vector runner for other settings
+    v.elf("vectors"), v.host_runner
 
 All builds go through the Makefiles (firmware/arduino/Makefile, tools/simavr/Makefile) so that
 make's dependency tracking decides what is stale; repeated calls cost one `make -q` each.
@@ -76,6 +78,77 @@ def build(targets=("all",), quiet=True):
             if r.returncode != 0:
                 raise SimError("AVR build failed (%s):\n%s" % (" ".join(cmd), r.stdout[-4000:]))
         _built.add(key)
+
+
+class ConfigBuild:
+    """Paths of a configuration variant's build (see build_config)."""
+
+    def __init__(self, root):
+        self.root = root
+        self.build_dir = os.path.join(root, "build")
+        self.host_runner = os.path.join(self.build_dir, "vectors_host")
+
+    def elf(self, name):
+        return os.path.join(self.build_dir, name + ".elf")
+
+
+def _put(path, data):
+    """Write ``data`` (bytes) unless the file already holds it (make then sees nothing new)."""
+    try:
+        with open(path, "rb") as f:
+            if f.read() == data:
+                return
+    except OSError:
+        pass
+    d = os.path.dirname(path)
+    if not os.path.isdir(d):
+        os.makedirs(d)
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+def build_config(overrides=None, preset=None, targets=("vectors", "host")):
+    """Build the firmware targets for another configuration than the committed default: the
+    sources of firmware/arduino/src and tests/ are copied to build/avr-config/<tag>/ with
+    params_gen.h and tables_gen.h generated for ``Config(overrides, preset=preset)`` (what
+    `tools/gen_params_cpp.py --preset P --set ...` would write), then built there by the same
+    Makefile (HERE=<that directory>). Returns a ConfigBuild. Cached per process; make keeps
+    unchanged objects between runs."""
+    import hashlib
+    import json
+    from tools import gen_params_cpp, gen_tables_cpp
+    over = dict(overrides or {})
+    spec = json.dumps({"preset": preset, "overrides": over}, sort_keys=True)
+    tag = hashlib.sha1(spec.encode()).hexdigest()[:10]
+    root = os.path.join(BUILD, "avr-config", tag)
+    key = ("config", tag) + tuple(targets)
+    with _build_lock:
+        if key in _built:
+            return ConfigBuild(root)
+        fw = os.path.join(ROOT, "firmware", "arduino")
+        gen = {"params_gen.h": gen_params_cpp.generate(over, preset).encode(),
+               "tables_gen.h": gen_tables_cpp.generate(over, preset).encode()}
+        for sub in ("src", "tests"):
+            for name in sorted(os.listdir(os.path.join(fw, sub))):
+                src = os.path.join(fw, sub, name)
+                if not os.path.isfile(src):
+                    continue
+                if sub == "src" and name in gen:
+                    data = gen[name]
+                else:
+                    with open(src, "rb") as f:
+                        data = f.read()
+                _put(os.path.join(root, sub, name), data)
+        _put(os.path.join(root, "CONFIG"), (spec + "\n").encode())
+        cmds = [["make", "-s", "-C", os.path.join(ROOT, "tools", "simavr")],
+                ["make", "-s", "-j2", "-C", fw, "PY=" + sys.executable, "HERE=" + root + "/", "ROOT=" + ROOT,
+                 "BUILD=" + os.path.join(root, "build"), "CORE_BUILD=" + AVR_BUILD] + list(targets)]
+        for cmd in cmds:
+            r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            if r.returncode != 0:
+                raise SimError("AVR build for %s failed (%s):\n%s" % (spec, " ".join(cmd), r.stdout[-4000:]))
+        _built.add(key)
+    return ConfigBuild(root)
 
 
 def parse_marks(text):

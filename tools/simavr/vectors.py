@@ -3,6 +3,7 @@
     recs = [rec('L', struct.pack('<11H', *ranges)), ...]
     replies = run_host(recs)          # host-native g++ build
     replies = run_avr(recs)           # the same source on the simulated ATmega2560
+    replies = run_host(recs, runner=sim.build_config(over).host_runner)   # other settings
     # replies: list of (op, payload bytes), one per request record, in order
 """
 import os
@@ -35,14 +36,22 @@ def stream(records):
     return b"".join(records) + rec("Q")
 
 
-def run_host(records, timeout_s=120):
-    r = subprocess.run([HOST_RUNNER], input=stream(records), stdout=subprocess.PIPE,
+def run_host(records, timeout_s=120, runner=None):
+    """``runner``: another build's vectors_host (sim.build_config(...).host_runner)."""
+    r = subprocess.run([runner or HOST_RUNNER], input=stream(records), stdout=subprocess.PIPE,
                        stderr=subprocess.PIPE, timeout=timeout_s)
     if r.returncode != 0:
         raise sim.SimError("host vector runner failed: %s" % r.stderr.decode(errors="replace"))
     return parse(r.stdout)[:-1]
 
 
-def run_avr(records, timeout_s=300):
-    out, _marks, _err = sim.run_file(sim.elf("vectors"), stream(records), timeout_s=timeout_s, marks=False)
+def run_avr(records, timeout_s=300, elf=None):
+    """``elf``: another build's vectors.elf (sim.build_config(...).elf("vectors"))."""
+    out, _marks, _err = sim.run_file(elf or sim.elf("vectors"), stream(records), timeout_s=timeout_s, marks=False)
     return parse(out)[:-1]
+
+
+def run_avr_marks(records, timeout_s=300, elf=None):
+    """run_avr, also returning the GPIOR0 marks [(value, cycle), ...] (op 'H' stamps 60/61)."""
+    out, marks, _err = sim.run_file(elf or sim.elf("vectors"), stream(records), timeout_s=timeout_s, marks=True)
+    return parse(out)[:-1], marks

@@ -13,6 +13,15 @@ static const float AREA_EPS_CM2 = 1e-6f;
 static float radians(float deg) { return deg * (PI_F / 180.0f); }
 static float degrees(float rad) { return rad * (180.0f / PI_F); }
 
+#if TABLES_VFH_ENLARGE
+// shared_algos.vfh.snap_floor: floor(x), a value within 1e-4 of an integer counting as it
+static int16_t snap_floor(float x)
+{
+    const float r = floorf(x + 0.5f);
+    return (int16_t)(fabsf(x - r) < 1e-4f ? r : floorf(x));
+}
+#endif
+
 // Keep the part of a convex polygon where ax*y - ay*x >= 0.
 static uint8_t clip(const float *px, const float *py, uint8_t n, float ax, float ay, float *ox, float *oy)
 {
@@ -247,8 +256,20 @@ void LiteralVfh::histogram(const uint8_t *cert)
         float m = c * c * (a - b * d);                          // eq. 4.1
         if (m < 0)
             m = 0.0f;
+#if TABLES_VFH_ENLARGE
+        // VFH+ enlargement, asin per cell: the sectors overlapping [beta - g, beta + g]
+        const float radius = (float)(params::VFH_VEHICLE_RADIUS_CM + params::VFH_SAFETY_MARGIN_CM);
+        const float g = radius < d ? degrees(asinf(radius / d)) : 90.0f;
+        const int16_t klo = snap_floor((beta - g) / alpha);   // the tables' edge rule
+        int16_t khi = snap_floor((beta + g) / alpha);
+        if (khi - klo + 1 > (int16_t)K)
+            khi = klo + K - 1;
+        for (int16_t k = klo; k <= khi; k++)
+            hist_f[(k % (int16_t)K + K) % K] += m;
+#else
         int16_t k = (int16_t)(beta / alpha);
         hist_f[k < K ? k : K - 1] += m;                         // eq. 4.4
+#endif
     }
 }
 

@@ -1,7 +1,9 @@
 // See vfh.h. The histogram is the hot loop: one byte load per cell, skip if empty; otherwise
 // c*c (8 bit) times the 16-bit weight added to a 32-bit sector sum, walking the cert array and the
-// two PROGMEM tables with pointers.
+// two PROGMEM tables with pointers. With the VFH+ enlargement a cell's m goes to a run of sectors:
+// added as a difference array (two additions per cell whatever the run's length).
 #include "vfh.h"
+#include <string.h>
 #include "trig.h"
 #if defined(AVOID_PROFILE_MARKS)
 #include <avr/io.h>
@@ -55,6 +57,215 @@ typedef __uint24 acc24_t;   // avr-gcc's 24-bit integer: one byte less to add pe
 #else
 typedef uint32_t acc24_t;
 #endif
+
+#if TABLES_VFH_ENLARGE
+// ---- VFH+ obstacle enlargement (Vfh._histogram, enlarge) ------------------------------------
+// Each cell of weight > 0 adds m = c^2 w to the sectors [first, end) of the doubled histogram
+// h2 (end < 2K), folded back: hist[k] = h2[k] + h2[k + K], i.e. to sectors first..end-1 modulo
+// K. Here m goes into a cyclic difference array of K + 1 entries whose prefix sums are hist:
+// += m at first, -= m at end (end <= K), and a run that wraps past sector K-1 also += m at 0
+// and -= m at end - K instead. So a cell costs two (wrapping: three) additions whatever its
+// run's length. Integer sums in any order, modulo 2^24 (or 2^32), are exact: every true sum
+// fits (the generator's bound VFH_ENL_SUM_MAX). Cells are walked in index order (VFH_ENL_REC:
+// runs of consecutive cells, see tools/gen_tables_cpp.py), so the nearest certain cell is the
+// Python's (largest weight with c >= near_cert_min, the first such in index order).
+#if TABLES_VFH_ENL_ACC24
+typedef acc24_t enl_acc_t;
+static_assert(VFH_ENL_SUM_MAX < (1UL << 24), "an enlarged sector sum must fit 24 bits");
+#else
+typedef uint32_t enl_acc_t;
+#endif
+static_assert(VFH_ENL_SUM_MAX < (1UL << 31), "an enlarged sector sum must fit int32");
+static constexpr uint8_t ENL_WRAP = 0x80;
+
+#if defined(__AVR__) && TABLES_VFH_ENL_ACC24
+// The record walk, hand-written. Per run: X = cert + start; per cell: its certainty (ld X+); an
+// empty cell skips its record; otherwise m = c^2 w (24 bit, two 8x8 multiplies) goes into the
+// 3-byte difference entries, and the nearest certain cell is tracked by its cert address. X is
+// borrowed for the entries (saved in xs). Out of line: it wants the whole register file.
+static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc, uint16_t *near_w,
+                                               const uint8_t **near_x)
+{
+    const uint8_t *z = VFH_ENL_REC;
+    uint16_t nw = 0;
+    const uint8_t *nx = nullptr;
+    uint8_t runs = VFH_ENL_RUNS;
+    uint16_t w, xs;
+    uint8_t v, t, s, n, m0, m1, m2;
+    __asm__ volatile(
+        "1:  lpm  %A[w], Z+\n\t"                  // run: start index, n cells
+        "    lpm  %B[w], Z+\n\t"
+        "    lpm  %[n], Z+\n\t"
+        "    movw r26, %[cert]\n\t"
+        "    add  r26, %A[w]\n\t"
+        "    adc  r27, %B[w]\n\t"
+        "2:  ld   %[v], X+\n\t"                   // a cell
+        "    tst  %[v]\n\t"
+        "    brne 3f\n\t"
+        "    adiw r30, 4\n\t"                     // empty: skip its record
+        "    dec  %[n]\n\t"
+        "    brne 2b\n\t"
+        "    rjmp 7f\n\t"
+        "3:  lpm  %A[w], Z+\n\t"                  // weight
+        "    lpm  %B[w], Z+\n\t"
+        "    cpi  %[v], %[nmin]\n\t"              // nearest certain cell: w > nw (strict)
+        "    brlo 4f\n\t"
+        "    cp   %A[nw], %A[w]\n\t"
+        "    cpc  %B[nw], %B[w]\n\t"
+        "    brsh 4f\n\t"
+        "    movw %[nw], %[w]\n\t"
+        "    movw %[nx], r26\n\t"                 // cert address + 1
+        "4:  mul  %[v], %[v]\n\t"                 // c^2 <= 225
+        "    mov  %[v], r0\n\t"
+        "    mul  %[v], %B[w]\n\t"
+        "    mov  %[m1], r0\n\t"
+        "    mov  %[m2], r1\n\t"
+        "    mul  %[v], %A[w]\n\t"
+        "    mov  %[m0], r0\n\t"
+        "    add  %[m1], r1\n\t"
+        "    clr  r1\n\t"
+        "    adc  %[m2], r1\n\t"                  // m = m2:m1:m0
+        "    movw %[xs], r26\n\t"
+        "    lpm  %[s], Z+\n\t"                   // first sector: += m
+        "    mov  %[t], %[s]\n\t"
+        "    lsl  %[t]\n\t"
+        "    add  %[t], %[s]\n\t"
+        "    movw r26, %[acc]\n\t"
+        "    add  r26, %[t]\n\t"
+        "    adc  r27, r1\n\t"
+        "    ld   %[t], X\n\t"
+        "    add  %[t], %[m0]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    adc  %[t], %[m1]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    adc  %[t], %[m2]\n\t"
+        "    st   X, %[t]\n\t"
+        "    lpm  %[s], Z+\n\t"                   // end: -= m
+        "    sbrs %[s], 7\n\t"
+        "    rjmp 5f\n\t"
+        "    andi %[s], 0x7F\n\t"                 // wrapping: += m at sector 0, -= m at end - K
+        "    movw r26, %[acc]\n\t"
+        "    ld   %[t], X\n\t"
+        "    add  %[t], %[m0]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    adc  %[t], %[m1]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    adc  %[t], %[m2]\n\t"
+        "    st   X, %[t]\n\t"
+        "5:  mov  %[t], %[s]\n\t"
+        "    lsl  %[t]\n\t"
+        "    add  %[t], %[s]\n\t"
+        "    movw r26, %[acc]\n\t"
+        "    add  r26, %[t]\n\t"
+        "    adc  r27, r1\n\t"
+        "    ld   %[t], X\n\t"
+        "    sub  %[t], %[m0]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    sbc  %[t], %[m1]\n\t"
+        "    st   X+, %[t]\n\t"
+        "    ld   %[t], X\n\t"
+        "    sbc  %[t], %[m2]\n\t"
+        "    st   X, %[t]\n\t"
+        "    movw r26, %[xs]\n\t"
+        "    dec  %[n]\n\t"
+        "    breq 7f\n\t"
+        "    rjmp 2b\n\t"                         // (beyond a conditional branch's reach)
+        "7:  dec  %[runs]\n\t"
+        "    breq 9f\n\t"
+        "    rjmp 1b\n\t"
+        "9:\n\t"
+        : [z] "+z"(z), [nw] "+r"(nw), [nx] "+r"(nx), [runs] "+r"(runs), [w] "=&r"(w), [xs] "=&r"(xs),
+          [v] "=&d"(v), [t] "=&r"(t), [s] "=&d"(s), [n] "=&r"(n), [m0] "=&r"(m0), [m1] "=&r"(m1),
+          [m2] "=&r"(m2)
+        : [cert] "r"(cert), [acc] "r"(acc), [nmin] "M"(params::VFH_NEAR_CERT_MIN)
+        : "r0", "r26", "r27", "memory");
+    *near_w = nw;
+    *near_x = nx;
+}
+
+void Vfh::histogram(const uint8_t *cert)
+{
+    static_assert(3 * K < 256, "difference-array byte offsets fit 8 bits");
+    uint8_t acc[3 * (K + 1)];
+    for (uint8_t k = 0; k < sizeof(acc); k++)
+        acc[k] = 0;
+    uint16_t nw = 0;
+    const uint8_t *nx = nullptr;
+    enl_scan(cert, acc, &nw, &nx);
+    const __uint24 *d = (const __uint24 *)acc;   // prefix sums = hist, modulo 2^24
+    __uint24 run = 0;
+    for (uint8_t k = 0; k < K; k++) {
+        run += d[k];
+        hist[k] = (int32_t)(uint32_t)run;
+    }
+    if (!nx) {
+        near_cm = -1;
+        near_sector = -1;
+    } else {
+        near_cm = (int16_t)(VFH_D_MAX_CM - nw / VFH_WEIGHT_B);
+        near_sector = (int8_t)pgm_read_byte(&VFH_SECTOR[(uint16_t)(nx - 1 - cert)]);
+    }
+}
+
+#else
+static inline enl_acc_t mul_c2w(uint8_t c2, uint16_t w)
+{
+    const uint16_t lo = (uint16_t)c2 * (uint8_t)w;     // two 8x8 hardware multiplies
+    const uint16_t hi = (uint16_t)c2 * (uint8_t)(w >> 8);
+    return (enl_acc_t)lo + ((enl_acc_t)hi << 8);
+}
+
+void Vfh::histogram(const uint8_t *cert)
+{
+    enl_acc_t d[K + 1];
+    for (uint8_t k = 0; k <= K; k++)
+        d[k] = 0;
+    uint16_t nw = 0;
+    int16_t ni = -1;
+    const uint8_t *r = VFH_ENL_REC;
+    for (uint8_t run = 0; run < VFH_ENL_RUNS; run++) {
+        uint16_t i = pgm_read_word(r);
+        uint8_t n = pgm_read_byte(r + 2);
+        for (r += 3; n; n--, i++, r += 4) {
+            const uint8_t v = cert[i];
+            if (!v)
+                continue;
+            const uint16_t w = pgm_read_word(r);
+            const enl_acc_t m = mul_c2w((uint8_t)(v * v), w);   // eq. 4.1
+            d[pgm_read_byte(r + 2)] += m;
+            uint8_t e = pgm_read_byte(r + 3);
+            if (e & ENL_WRAP) {
+                e &= (uint8_t)~ENL_WRAP;
+                d[0] += m;
+            }
+            d[e] -= m;
+            if (v >= params::VFH_NEAR_CERT_MIN && w > nw) {     // the nearest certain cell
+                nw = w;
+                ni = (int16_t)i;
+            }
+        }
+    }
+    enl_acc_t run = 0;
+    for (uint8_t k = 0; k < K; k++) {
+        run += d[k];
+        hist[k] = (int32_t)(uint32_t)run;
+    }
+    if (ni < 0) {
+        near_cm = -1;
+        near_sector = -1;
+    } else {
+        near_cm = (int16_t)(VFH_D_MAX_CM - nw / VFH_WEIGHT_B);
+        near_sector = (int8_t)pgm_read_byte(&VFH_SECTOR[ni]);
+    }
+}
+#endif
+
+#else   // ---- the thesis's histogram (eq. 4.4: a cell adds to its own sector) --------------------
 static_assert(VFH_SECTOR_SUM_MAX < (1UL << 24), "a sector's eq. 4.4 sum must fit 24 bits");
 static_assert((uint16_t)GLOBAL_SIZE * GLOBAL_SIZE % 8 == 0, "the histogram scans 8 cells at a time");
 
@@ -207,6 +418,7 @@ void Vfh::histogram(const uint8_t *cert)
     }
 #endif
 }
+#endif   // TABLES_VFH_ENLARGE
 
 void Vfh::smooth_and_threshold()
 {
@@ -215,9 +427,10 @@ void Vfh::smooth_and_threshold()
     for (int8_t j = -L; j <= L; j++)
         acc += hist[j < 0 ? j + K : j];
     smooth[0] = acc;
-    // window sum: add the sector entering on the right, drop the one leaving on the left
+    // window sum: add the sector entering on the right, drop the one leaving on the left (for
+    // k = 1: sectors 1 + L and -L, both modulo K)
     const int32_t *add = &hist[L + 1 < K ? L + 1 : L + 1 - K];
-    const int32_t *sub = &hist[K - L];
+    const int32_t *sub = &hist[L ? K - L : 0];
     const int32_t *const hist_end = hist + K;
     for (uint8_t k = 1; k < K; k++) {
         acc += *add - *sub;
@@ -227,6 +440,7 @@ void Vfh::smooth_and_threshold()
         if (++sub == hist_end)
             sub = hist;
     }
+    // two thresholds (VFH+ hysteresis; equal for the thesis): between them a sector keeps its state
     for (uint8_t k = 0; k < K; k++) {
         const int32_t v = smooth[k];
         if (v >= VFH_THRESHOLD)

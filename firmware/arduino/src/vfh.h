@@ -1,13 +1,20 @@
 // Vector Field Histogram over the vehicle-centred global grid (thesis 4.1, eqs. 4.1-4.6; mirror
-// of shared_algos/vfh.py, profile "thesis"). Sectors in the world frame, sector k covers bearings
+// of shared_algos/vfh.py). Sectors in the world frame, sector k covers bearings
 // [k*alpha, (k+1)*alpha) from north. Integer throughout: m = c^2 * w (eq. 4.1) from PROGMEM
 // tables, 32-bit sector sums, window sums for the smoothing (no division).
+// Profile "thesis", and of "vfh_plus" (Ulrich & Borenstein 1998) the obstacle enlargement (the
+// histogram path is chosen at compile time: TABLES_VFH_ENLARGE in tables_gen.h) and the two
+// thresholds (hysteresis); the selection is the thesis's (with the side commitment).
 #pragma once
 #include <stdint.h>
 #include "tables_gen.h"
 #include "params_gen.h"
 
-static_assert(tables::VFH_PLUS == 0, "the C++ port implements the 'thesis' VFH profile (vfh.profile default)");
+// VFH+'s cost-function selection (Vfh._select_cost) is not ported: with profile vfh_plus every
+// cost weight must be 0, which selects with the thesis's rule (Vfh.use_cost False)
+static_assert(tables::VFH_PLUS == 0 || (params::VFH_COST_TARGET_MU1 == 0 && params::VFH_COST_HEADING_MU2 == 0 &&
+                                        params::VFH_COST_PREVIOUS_MU3 == 0),
+              "profile vfh_plus is ported with the thesis's selection only: set vfh.cost_*_mu* = 0");
 
 constexpr int32_t VFH_HOVER = -1;
 

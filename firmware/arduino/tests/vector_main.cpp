@@ -9,9 +9,12 @@
 //   'G' global grid update: occ[80], seen[80], x_cm, y_cm, yaw_cdeg (i32) -> written u16,
 //       origin_n i32, origin_e i32, cert[576]
 //   'v' vfh init -> (empty)
-//   'V' vfh step: cert[576], target_cdeg i32, heading_cdeg i32 -> direction i32, k_n i16, k_f i16,
+//   'V' vfh step (GPIOR0 62 / 63 around it on the AVR): cert[576], target_cdeg i32, heading_cdeg i32
+//       -> direction i32, k_n i16, k_f i16,
 //       blocked, steer, wide_count, valley_count (u8), hist i32[24], smooth i32[24], free[24],
 //       near_cm i16, near_sector i8
+//   'H' vfh histogram only: cert[576] -> hist i32[24], near_cm i16, near_sector i8; on the AVR
+//       stamped with GPIOR0 60 / 61 around the call (its cycles, tools/avr_vfh_cycles.py)
 //   'F' fence set + paint: enabled u8, north_min, north_max, east_min, east_max, margin, x_cm, y_cm,
 //       origin_n, origin_e (i32), cert[576] -> set accepted u8, painted u16, enabled u8, cert[576]
 //       (the fence persists: a refused set keeps the one in force, as Fence.set's ValueError does)
@@ -182,7 +185,18 @@ int main()
             break;
         case 'V': {
             const uint16_t nc = (uint16_t)GlobalGrid::SIZE * GlobalGrid::SIZE;
-            const int32_t d = vfh.step(in_buf, (int32_t)get_u32(in_buf + nc), (int32_t)get_u32(in_buf + nc + 4));
+            const int32_t tg = (int32_t)get_u32(in_buf + nc), hd = (int32_t)get_u32(in_buf + nc + 4);
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 62;
+            __asm volatile("" ::: "memory");
+#endif
+            const int32_t d = vfh.step(in_buf, tg, hd);
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 63;
+            __asm volatile("" ::: "memory");
+#endif
             uint8_t *p = reply;
             put_u32(p, (uint32_t)d);
             put_u16(p + 4, (uint16_t)vfh.k_n);
@@ -218,6 +232,26 @@ int main()
             reply[3] = fence.enabled;
             memcpy(reply + 4, global.cert, sizeof(global.cert));
             reply_len = 4 + sizeof(global.cert);
+            break;
+        }
+        case 'H': {
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 60;
+            __asm volatile("" ::: "memory");
+#endif
+            vfh.histogram(in_buf);
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 61;
+            __asm volatile("" ::: "memory");
+#endif
+            uint8_t *p = reply;
+            for (uint8_t k = 0; k < Vfh::K; k++, p += 4)
+                put_u32(p, (uint32_t)vfh.hist[k]);
+            put_u16(p, (uint16_t)vfh.near_cm);
+            p[2] = (uint8_t)vfh.near_sector;
+            reply_len = (uint16_t)(p + 3 - reply);
             break;
         }
         case 'R':
