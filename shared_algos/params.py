@@ -75,6 +75,9 @@ PRESETS = {
         # Borenstein's speed control, ArduPilot's lean-away, the pilot's own drift corrections
         # kept under the steering, and the pilot's yaw while hovering (to look around)
         "strategy.slow_pct": 100,
+        # half the thesis's steering roll: in angle mode a held roll is a sideways acceleration
+        # the board cannot measure (200 mixed worlds at 1.5 m/s: 0.5 % collisions, 10 deg: 5 %)
+        "strategy.max_roll_deg": 5,
         "strategy.brake_distance_cm": 250,
         "strategy.roll_blend": "add",
         "strategy.hover_yaw": "pilot",

@@ -117,7 +117,7 @@ constexpr int32_t VFH_SIDE_HYSTERESIS_SECTORS = 4;  // sectors
 constexpr int32_t VFH_NEAR_CERT_MIN = 6;  // certainty
 
 // strategy (StrategySettings)
-constexpr int32_t STRATEGY_MAX_ROLL_DEG = 10;  // deg
+constexpr int32_t STRATEGY_MAX_ROLL_DEG = 5;  // deg
 constexpr int32_t STRATEGY_ROLL_GAIN_PCT = 50;  // %
 constexpr int32_t STRATEGY_MAX_YAW_DEG = 40;  // deg
 constexpr int32_t STRATEGY_YAW_GAIN_PCT = 100;  // %
