@@ -112,17 +112,6 @@ def test_fence_setting_below_position_limit():
         Config({"fence.north_min_cm": -(1 << 30)})
 
 
-def _frames(data):
-    d = P.Decoder()
-    d.feed(data)
-    out = []
-    while True:
-        f = d.poll()
-        if f is None:
-            return out
-        out.append(P.unpack_payload(f[0], f[2]))
-
-
 def _fence_msg(**kw):
     v = dict(enabled=1, margin_cm=100, north_min_cm=-600, north_max_cm=4400, east_min_cm=-1500, east_max_cm=1500)
     v.update(kw)
@@ -132,21 +121,21 @@ def _fence_msg(**kw):
 def test_endpoint_sets_reports_and_keeps_the_fence():
     ep = BoardEndpoint()
     enc = P.Encoder()
-    out = _frames(ep.feed(enc.encode(_fence_msg()), 0))
+    out = P.decode_all(ep.feed(enc.encode(_fence_msg()), 0))
     assert [m.msg_type for m in out] == [P.MSG_FENCE_STATE]
     assert (out[0].enabled, out[0].margin_cm, out[0].north_max_cm, out[0].east_min_cm) == (1, 100, 4400, -1500)
     f = ep.pipeline.fence
     assert (f.enabled, f.north_min_cm, f.north_max_cm, f.east_min_cm, f.east_max_cm, f.margin_cm) == \
         (1, -600, 4400, -1500, 1500, 100)
     # a bad box is refused with one ERROR naming the message, and the fence in force stays
-    out = _frames(ep.feed(enc.encode(_fence_msg(north_min_cm=5000)), 0))
+    out = P.decode_all(ep.feed(enc.encode(_fence_msg(north_min_cm=5000)), 0))
     assert [(m.msg_type, m.code, m.detail) for m in out] == [(P.MSG_ERROR, P.ERR_BAD_PAYLOAD, P.MSG_FENCE)]
     assert ep.pipeline.fence.north_min_cm == -600
-    out = _frames(ep.feed(enc.encode(_fence_msg(enabled=2)), 0))
+    out = P.decode_all(ep.feed(enc.encode(_fence_msg(enabled=2)), 0))
     assert out[0].code == P.ERR_BAD_PAYLOAD and ep.pipeline.fence.enabled == 1
     # RESET clears the map and home, not the fence; REQUEST REQ_FENCE reports it
     ep.feed(enc.encode(P.Message(P.MSG_RESET, what=2)), 0)
-    out = _frames(ep.feed(enc.encode(P.Message(P.MSG_REQUEST, what=P.REQ_FENCE)), 0))
+    out = P.decode_all(ep.feed(enc.encode(P.Message(P.MSG_REQUEST, what=P.REQ_FENCE)), 0))
     assert out[0].msg_type == P.MSG_FENCE_STATE and out[0].north_min_cm == -600
 
 
