@@ -9,7 +9,7 @@ bench is reproducible and a single world can be re-flown with
 import multiprocessing as mp
 import time
 
-from host.generator import generate
+from host.generator import generate, content_label
 from host.progress import Progress
 from host.sim import SimConfig, run_sim
 
@@ -43,7 +43,9 @@ def _fly(job):
     keep = ("world", "target", "seed", "success", "reached_goal", "collisions", "min_clearance_m",
             "path_efficiency", "flight_time_s", "end_reason", "failure", "realtime_factor", "steps",
             "steer_offset_deg_mean", "away_from_goal_s", "modes", "goal_distance_m")
-    return {k: m[k] for k in keep}
+    out = {k: m[k] for k in keep}
+    out["content"] = content_label(w)
+    return out
 
 
 def summarise(rows):
@@ -62,7 +64,21 @@ def summarise(rows):
             "mean_min_clearance_m": round(sum(clears) / len(clears), 3) if clears else None,
             "mean_path_efficiency": round(sum(eff) / len(eff), 4) if eff else None,
             "end_reasons": reasons, "steps": steps,
-            "failed_seeds": [r["seed"] for r in rows if not r["success"]]}
+            "failed_seeds": [r["seed"] for r in rows if not r["success"]],
+            "by_content": _by_content(rows)}
+
+
+def _by_content(rows):
+    """Success rate and end reasons per world content (host.generator.content_label)."""
+    out = {}
+    for r in rows:
+        c = out.setdefault(r.get("content", "?"), {"worlds": 0, "success": 0, "end_reasons": {}})
+        c["worlds"] += 1
+        c["success"] += 1 if r["success"] else 0
+        c["end_reasons"][r["end_reason"]] = c["end_reasons"].get(r["end_reason"], 0) + 1
+    for c in out.values():
+        c["success_rate"] = round(c.pop("success") / c["worlds"], 4)
+    return out
 
 
 def run_bench(cfg, show_progress=True):
@@ -119,6 +135,10 @@ def format_summary(s):
     lines.append("%-22s %10s %10s" % ("mean min clearance m", f(a.get("mean_min_clearance_m")), f(b.get("mean_min_clearance_m"))))
     lines.append("%-22s %10s %10s" % ("mean path efficiency", f(a.get("mean_path_efficiency")), f(b.get("mean_path_efficiency"))))
     lines.append("end reasons (avoidance): %s" % ", ".join("%s %d" % kv for kv in sorted(a.get("end_reasons", {}).items())))
+    for name, c in sorted(a.get("by_content", {}).items()):
+        lines.append("  %-6s %3d worlds: %5.1f%% success (%s)" % (
+            name, c["worlds"], 100 * c["success_rate"],
+            ", ".join("%s %d" % kv for kv in sorted(c["end_reasons"].items()))))
     if a.get("failed_seeds"):
         fs = a["failed_seeds"]
         lines.append("failed seeds: %s%s" % (" ".join(map(str, fs[:30])), " ..." if len(fs) > 30 else ""))

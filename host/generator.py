@@ -149,6 +149,21 @@ def _candidate(kind, rng, name):
     return data
 
 
+def content_label(world):
+    """What a world holds, for the bench's breakdown: 'wall' (a thin polygon: the generator's
+    walls are 0.3 m thick), else 'house' (any other polygon), else 'trees' (circles only)."""
+    label = "trees"
+    for o in world.to_dict()["obstacles"]:
+        if o["kind"] != "polygon":
+            continue
+        pts = o["points_m"]
+        shortest = min(math.hypot(pts[i][0] - pts[i - 1][0], pts[i][1] - pts[i - 1][1]) for i in range(len(pts)))
+        if shortest < 0.5:
+            return "wall"
+        label = "house"
+    return label
+
+
 def straight_line_blocked(world, radius_m=VEHICLE_RADIUS_M):
     return world.segment_clearance_m(world.start_x_m, world.start_y_m, world.goal_x_m, world.goal_y_m) < radius_m
 

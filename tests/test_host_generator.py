@@ -62,3 +62,27 @@ def test_generation_is_a_pure_function_of_kind_and_seed(tmp_path):
 def test_unknown_kind_is_a_value_error():
     with pytest.raises(ValueError, match="unknown world kind 'maze'"):
         G.generate("maze", 0)
+
+
+def test_content_label_tells_walls_houses_and_trees():
+    from host.world import load_world
+    assert G.content_label(G.generate("wall", 3)) == "wall"
+    assert G.content_label(G.generate("corridor", 3)) == "wall"        # its side walls are thin boxes
+    assert G.content_label(G.generate("forest", 3)) == "trees"
+    assert G.content_label(load_world("thesis")) == "house"            # a tree, a pole and a house
+    labels = {G.content_label(G.generate("mixed", s)) for s in range(1, 30)}
+    assert labels == {"wall", "house", "trees"}
+
+
+def test_bench_summary_breaks_results_down_by_content():
+    from host.bench import summarise, format_summary
+    rows = [{"seed": s, "success": ok, "collisions": 0, "min_clearance_m": 1.0, "path_efficiency": 0.5,
+             "end_reason": "goal" if ok else "time_limit", "steps": 10, "content": c}
+            for s, ok, c in ((1, True, "wall"), (2, False, "wall"), (3, True, "trees"))]
+    s = summarise(rows)
+    assert s["by_content"] == {"wall": {"worlds": 2, "success_rate": 0.5, "end_reasons": {"goal": 1, "time_limit": 1}},
+                               "trees": {"worlds": 1, "success_rate": 1.0, "end_reasons": {"goal": 1}}}
+    text = format_summary({"worlds": 3, "kind": "mixed", "seed": 1, "target": "inprocess", "preset": "project",
+                           "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0, "wall_time_s": 1.0,
+                           "avoidance": s, "baseline": None})
+    assert "wall     2 worlds:  50.0% success (goal 1, time_limit 1)" in text
