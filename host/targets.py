@@ -318,6 +318,7 @@ class LinkTarget(Target):
                          north_max_cm=north_max_cm, east_min_cm=east_min_cm, east_max_cm=east_max_cm)
         names = [f[0] for f in P.FENCE_FIELDS]
         rejected = self.board_errors.get("bad_payload", 0)
+        unknown = self.board_errors.get("unknown_type", 0)
         for _attempt in range(self.request_tries):   # retried: the link may eat one
             self.replies.pop(P.MSG_FENCE_STATE, None)
             self._send(self.encoder.encode(sent))
@@ -330,9 +331,17 @@ class LinkTarget(Target):
                 if self.board_errors.get("bad_payload", 0) > rejected:
                     raise TargetError("%s target rejected the fence %s" % (
                         self.name, ", ".join("%s=%d" % (n, getattr(sent, n)) for n in names)))
+                if self.board_errors.get("unknown_type", 0) > unknown and self.link_error_free():
+                    raise TargetError("%s target does not know the FENCE message (older firmware?): "
+                                      "update it, or fly with --fence off" % self.name)
             self._check_stall()
         raise TargetTimeout("%s target did not confirm the fence after %d tries (does its firmware "
                             "know the FENCE message?)" % (self.name, self.request_tries))
+
+    def link_error_free(self):
+        """True when nothing on this link has been corrupted on purpose (--link-errors): then an
+        ERROR from the board is about our frame, not about the noise."""
+        return not self.corrupter.rate
 
     def _handshake(self, timeout_s):
         """PING until HELLO (boards may reset on open), check it, return it."""

@@ -173,3 +173,26 @@ def test_bad_fence_choice_is_rejected():
     from host.sim import SimConfig
     with pytest.raises(ValueError, match="--fence"):
         SimConfig(fence="bounds")
+
+
+def test_a_board_without_the_fence_message_fails_fast_with_the_reason():
+    """Older firmware answers FENCE with ERROR unknown_type: the run fails at once, naming it."""
+    import time
+    from host.targets import InProcessTarget, TargetError, TargetOptions
+    t = InProcessTarget(TargetOptions())
+    t.open()
+    d = t.endpoint.decoder
+    d.accept = tuple(a for a in d.accept if a != P.MSG_FENCE)     # as a board from before FENCE
+    t0 = time.monotonic()
+    with pytest.raises(TargetError, match="does not know the FENCE message.*--fence off"):
+        t.set_fence(1, 100, -600, 4400, -1500, 1500)
+    assert time.monotonic() - t0 < 1.0
+    t.close()
+    # and one that knows it confirms it
+    t = InProcessTarget(TargetOptions())
+    t.open()
+    got = t.set_fence(1, 100, -600, 4400, -1500, 1500)
+    assert (got.enabled, got.north_max_cm) == (1, 4400)
+    with pytest.raises(TargetError, match="rejected the fence"):
+        t.set_fence(1, 100, 600, 400, -1500, 1500)
+    t.close()
