@@ -350,8 +350,13 @@ class Simulator:
         w = self.world
         margin = Config(self.board_overrides or None).fence.margin_cm
         cm = lambda v: int(round(v * 100.0))
-        return (1, margin, cm(w.x_min - w.start_x_m), cm(w.x_max - w.start_x_m),
-                cm(w.y_min - w.start_y_m), cm(w.y_max - w.start_y_m))
+        box = (cm(w.x_min - w.start_x_m), cm(w.x_max - w.start_x_m),
+               cm(w.y_min - w.start_y_m), cm(w.y_max - w.start_y_m))
+        # a world narrower than twice the margin keeps a margin that leaves the box valid
+        narrowest = min(box[1] - box[0], box[3] - box[2])
+        if 2 * margin >= narrowest:
+            margin = max(0, (narrowest - 1) // 2)
+        return (1, margin) + box
 
     def _mav_state(self, t_s, rc_us, out_us, mode_label):
         st = self.vehicle.state

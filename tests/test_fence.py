@@ -196,3 +196,14 @@ def test_a_board_without_the_fence_message_fails_fast_with_the_reason():
     with pytest.raises(TargetError, match="rejected the fence"):
         t.set_fence(1, 100, 600, 400, -1500, 1500)
     t.close()
+
+
+def test_a_world_narrower_than_twice_the_margin_still_gets_a_valid_fence():
+    from host.sim import SimConfig, run_sim
+    from host.world import World
+    w = World({"name": "slot", "frame": "NED", "bounds_m": {"x_min": -1, "x_max": 30, "y_min": -0.9, "y_max": 0.9},
+               "start": {"x_m": 0, "y_m": 0}, "goal": {"x_m": 25, "y_m": 0, "radius_m": 0.8},
+               "time_limit_s": 30, "obstacles": []}, source="slot")
+    m = run_sim(SimConfig(world=w, target="inprocess", keep_history=False, max_steps=5)).metrics
+    assert m["failure"] == "" and m["fence"]["enabled"] == 1
+    assert m["fence"]["margin_cm"] == 89 < Config().fence.margin_cm        # (180 - 1) // 2
