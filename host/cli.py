@@ -79,6 +79,7 @@ def _set(items):
 def build_parser():
     from host.targets import target_help, target_names
     from host.generator import KINDS
+    from host.sim import FENCE_CHOICES
     ap = argparse.ArgumentParser(prog="python -m host",
                                  description="Sonar obstacle avoidance: closed-loop flight simulation "
                                              "with the avoidance on a board reached over a serial link.")
@@ -93,7 +94,7 @@ def build_parser():
         p.add_argument("--preset", default="project", choices=_preset_names(),
                        help="board settings preset (shared_algos.params.PRESETS): 'project' (default) or "
                             "'thesis' (the thesis's method literally); --set applies on top")
-        p.add_argument("--fence", default="world", choices=("world", "off"),
+        p.add_argument("--fence", default="world", choices=FENCE_CHOICES,
                        help="geofence sent to the board (FENCE): 'world' (default) = the world's bounds_m, "
                             "kept fence.margin_cm inside; 'off' = none (the board's fence.* settings)")
         p.add_argument("--set", action="append", metavar="GROUP.NAME=VALUE",

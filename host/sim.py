@@ -155,6 +155,7 @@ class Simulator:
         log = None
         self._open_streamer()   # before the target: a bad URL is a ValueError, nothing to clean up
         target = create_target(cfg.target, self.options)
+        fence = self.fence_box()
         end_reason = "time_limit"
         failure = ""
         warnings = []
@@ -176,7 +177,6 @@ class Simulator:
         wall_loop = 0.0
         try:
             hello = target.open()
-            fence = self.fence_box()
             if fence is not None:
                 target.set_fence(*fence)
             # files are written only once the target answered: a bad port leaves no half run
@@ -329,7 +329,7 @@ class Simulator:
             "away_from_goal_s": round(away_steps * dt, 2),
             "link": link,
             "fence": dict(zip(("enabled", "margin_cm", "north_min_cm", "north_max_cm", "east_min_cm",
-                               "east_max_cm"), self.fence_box() or (0, 0, 0, 0, 0, 0))),
+                               "east_max_cm"), fence or (0, 0, 0, 0, 0, 0))),
             "board": _board_summary(hello, status, timing),
         }
         if log is not None:

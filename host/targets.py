@@ -300,18 +300,30 @@ class LinkTarget(Target):
     def request(self, what, now_us=0, timeout_s=None):
         want = {P.REQ_HELLO: P.MSG_HELLO, P.REQ_STATUS: P.MSG_STATUS, P.REQ_GRID: P.MSG_GRID,
                 P.REQ_TIMING: P.MSG_TIMING, P.REQ_FENCE: P.MSG_FENCE_STATE}[what]
+        got = self._send_until(self.encoder.encode(P.Message(P.MSG_REQUEST, what=what)), want, timeout_s)
+        if got is None:
+            raise TargetTimeout("%s target did not answer REQUEST %d after %d tries"
+                                % (self.name, what, self.request_tries))
+        return got
+
+    def _send_until(self, frame, want, timeout_s=None, matches=None, refused=None):
+        """Send ``frame`` until a ``want`` reply comes back (that ``matches`` it, when given), at
+        most request_tries times: the link may eat either. ``refused()`` may raise to stop early.
+        Returns the reply, or None when every try timed out."""
         timeout_s = self.options.reply_timeout_s if timeout_s is None else timeout_s
-        for _attempt in range(self.request_tries):   # retried: the link may eat one
+        for _attempt in range(self.request_tries):
             self.replies.pop(want, None)
-            self._send(self.encoder.encode(P.Message(P.MSG_REQUEST, what=what)))
+            self._send(frame)
             t_end = time.monotonic() + timeout_s
             while time.monotonic() < t_end:
                 self._pump(min(0.05, max(0.0, t_end - time.monotonic())))
-                if want in self.replies:
-                    return self.replies[want]
+                got = self.replies.get(want)
+                if got is not None and (matches is None or matches(got)):
+                    return got
+                if refused is not None:
+                    refused()
             self._check_stall()
-        raise TargetTimeout("%s target did not answer REQUEST %d after %d tries"
-                            % (self.name, what, self.request_tries))
+        return None
 
     def set_fence(self, enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm):
         sent = P.Message(P.MSG_FENCE, enabled=enabled, margin_cm=margin_cm, north_min_cm=north_min_cm,
@@ -319,29 +331,23 @@ class LinkTarget(Target):
         names = [f[0] for f in P.FENCE_FIELDS]
         rejected = self.board_errors.get("bad_payload", 0)
         unknown = self.board_errors.get("unknown_type", 0)
-        for _attempt in range(self.request_tries):   # retried: the link may eat one
-            self.replies.pop(P.MSG_FENCE_STATE, None)
-            self._send(self.encoder.encode(sent))
-            t_end = time.monotonic() + self.options.reply_timeout_s
-            while time.monotonic() < t_end:
-                self._pump(min(0.05, max(0.0, t_end - time.monotonic())))
-                got = self.replies.get(P.MSG_FENCE_STATE)
-                if got is not None and all(getattr(got, n) == getattr(sent, n) for n in names):
-                    return got
-                if self.board_errors.get("bad_payload", 0) > rejected:
-                    raise TargetError("%s target rejected the fence %s" % (
-                        self.name, ", ".join("%s=%d" % (n, getattr(sent, n)) for n in names)))
-                if self.board_errors.get("unknown_type", 0) > unknown and self.link_error_free():
-                    raise TargetError("%s target does not know the FENCE message (older firmware?): "
-                                      "update it, or fly with --fence off" % self.name)
-            self._check_stall()
-        raise TargetTimeout("%s target did not confirm the fence after %d tries (does its firmware "
-                            "know the FENCE message?)" % (self.name, self.request_tries))
 
-    def link_error_free(self):
-        """True when nothing on this link has been corrupted on purpose (--link-errors): then an
-        ERROR from the board is about our frame, not about the noise."""
-        return not self.corrupter.rate
+        def refused():
+            if self.board_errors.get("bad_payload", 0) > rejected:
+                raise TargetError("%s target rejected the fence %s" % (
+                    self.name, ", ".join("%s=%d" % (n, getattr(sent, n)) for n in names)))
+            # with --link-errors an unknown type may be our corrupted frame, not the firmware
+            if self.board_errors.get("unknown_type", 0) > unknown and not self.corrupter.rate:
+                raise TargetError("%s target does not know the FENCE message (older firmware?): "
+                                  "update it, or fly with --fence off" % self.name)
+
+        got = self._send_until(self.encoder.encode(sent), P.MSG_FENCE_STATE,
+                               matches=lambda m: all(getattr(m, n) == getattr(sent, n) for n in names),
+                               refused=refused)
+        if got is None:
+            raise TargetTimeout("%s target did not confirm the fence after %d tries (does its firmware "
+                                "know the FENCE message?)" % (self.name, self.request_tries))
+        return got
 
     def _handshake(self, timeout_s):
         """PING until HELLO (boards may reset on open), check it, return it."""

@@ -83,7 +83,7 @@ class Fence:
             margin_cm = self.settings.margin_cm
         if enabled is True or enabled is False:
             enabled = 1 if enabled else 0
-        if isinstance(enabled, bool) or not isinstance(enabled, int) or enabled not in (0, 1):
+        if not isinstance(enabled, int) or enabled not in (0, 1):
             raise ValueError("fence enabled must be 0 or 1, got %r" % (enabled,))
         check_box(north_min_cm, north_max_cm, east_min_cm, east_max_cm, margin_cm)
         self.enabled = enabled

@@ -69,16 +69,17 @@ def generate(overrides=None, preset=None):
             name, unit, lo, hi = row[0], row[1], row[3], row[4]
             default = getattr(stage, name)
             cname = ("%s_%s" % (group, name)).upper()
+            tail = "  // %s" % unit if unit else ""
             if isinstance(default, bool):
-                w(("constexpr bool %s = %s;" % (cname, "true" if default else "false")) + ("  // %s" % unit if unit else ""))
+                w("constexpr bool %s = %s;%s" % (cname, "true" if default else "false", tail))
             elif isinstance(default, str):
                 for k, v in enumerate(lo):
                     w("constexpr uint8_t %s_%s = %d;" % (cname, v.upper().replace("-", "_"), k))
                 w("constexpr uint8_t %s = %d;  // \"%s\"" % (cname, list(lo).index(default), default))
             elif isinstance(default, int):
-                w(("constexpr int32_t %s = %d;" % (cname, default)) + ("  // %s" % unit if unit else ""))
+                w("constexpr int32_t %s = %d;%s" % (cname, default, tail))
             else:
-                w(("constexpr float %s = %s;" % (cname, c_float(default))) + ("  // %s" % unit if unit else ""))
+                w("constexpr float %s = %s;%s" % (cname, c_float(default), tail))
         w("")
     w("}  // namespace params")
     return "\n".join(L) + "\n"
