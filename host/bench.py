@@ -9,7 +9,7 @@ bench is reproducible and a single world can be re-flown with
 import multiprocessing as mp
 import time
 
-from host.generator import generate, content_label
+from host.generator import generate, content_label, passage_width_m, passage_label
 from host.progress import Progress
 from host.sim import SimConfig, run_sim
 
@@ -45,6 +45,7 @@ def _fly(job):
             "steer_offset_deg_mean", "away_from_goal_s", "modes", "goal_distance_m")
     out = {k: m[k] for k in keep}
     out["content"] = content_label(w)
+    out["passage_m"] = passage_width_m(w)
     return out
 
 
@@ -65,14 +66,16 @@ def summarise(rows):
             "mean_path_efficiency": round(sum(eff) / len(eff), 4) if eff else None,
             "end_reasons": reasons, "steps": steps,
             "failed_seeds": [r["seed"] for r in rows if not r["success"]],
-            "by_content": _by_content(rows)}
+            "by_content": _by_group(rows, lambda r: r.get("content", "?")),
+            "by_passage": _by_group(rows, lambda r: passage_label(r["passage_m"]) if "passage_m" in r else "?")}
 
 
-def _by_content(rows):
-    """Success rate and end reasons per world content (host.generator.content_label)."""
+def _by_group(rows, key):
+    """Success rate and end reasons per group: world content (host.generator.content_label) or
+    the narrowest passage of the world's widest path (host.generator.passage_label)."""
     out = {}
     for r in rows:
-        c = out.setdefault(r.get("content", "?"), {"worlds": 0, "success": 0, "end_reasons": {}})
+        c = out.setdefault(key(r), {"worlds": 0, "success": 0, "end_reasons": {}})
         c["worlds"] += 1
         c["success"] += 1 if r["success"] else 0
         c["end_reasons"][r["end_reason"]] = c["end_reasons"].get(r["end_reason"], 0) + 1
@@ -135,10 +138,14 @@ def format_summary(s):
     lines.append("%-22s %10s %10s" % ("mean min clearance m", f(a.get("mean_min_clearance_m")), f(b.get("mean_min_clearance_m"))))
     lines.append("%-22s %10s %10s" % ("mean path efficiency", f(a.get("mean_path_efficiency")), f(b.get("mean_path_efficiency"))))
     lines.append("end reasons (avoidance): %s" % ", ".join("%s %d" % kv for kv in sorted(a.get("end_reasons", {}).items())))
-    for name, c in sorted(a.get("by_content", {}).items()):
-        lines.append("  %-6s %3d worlds: %5.1f%% success (%s)" % (
-            name, c["worlds"], 100 * c["success_rate"],
-            ", ".join("%s %d" % kv for kv in sorted(c["end_reasons"].items()))))
+    for title, key in (("by content", "by_content"), ("by narrowest passage", "by_passage")):
+        groups = a.get(key, {})
+        if groups:
+            lines.append("%s:" % title)
+        for name, c in sorted(groups.items()):
+            lines.append("  %-8s %3d worlds: %5.1f%% success (%s)" % (
+                name, c["worlds"], 100 * c["success_rate"],
+                ", ".join("%s %d" % kv for kv in sorted(c["end_reasons"].items()))))
     if a.get("failed_seeds"):
         fs = a["failed_seeds"]
         lines.append("failed seeds: %s%s" % (" ".join(map(str, fs[:30])), " ..." if len(fs) > 30 else ""))

@@ -168,6 +168,36 @@ def straight_line_blocked(world, radius_m=VEHICLE_RADIUS_M):
     return world.segment_clearance_m(world.start_x_m, world.start_y_m, world.goal_x_m, world.goal_y_m) < radius_m
 
 
+PASSAGE_BINS_M = (3.5, 4.0, 5.0)   # by_passage bins: [3, 3.5), [3.5, 4), [4, 5), [5, ...)
+
+
+def passage_width_m(world, lo_m=PATH_WIDTH_M, hi_m=12.0, tol_m=0.1):
+    """The width of the widest path from start to goal (its narrowest passage): bisection on
+    ``wide_path_exists`` between lo_m (which must hold, as the generator guarantees) and hi_m,
+    to tol_m. Returns lo_m if even that has no path, hi_m if hi_m still has one."""
+    if not wide_path_exists(world, width_m=lo_m):
+        return lo_m
+    if wide_path_exists(world, width_m=hi_m):
+        return hi_m
+    while hi_m - lo_m > tol_m:
+        mid = 0.5 * (lo_m + hi_m)
+        if wide_path_exists(world, width_m=mid):
+            lo_m = mid
+        else:
+            hi_m = mid
+    return round(lo_m, 2)
+
+
+def passage_label(width_m):
+    """'3-3.5 m', '3.5-4 m', '4-5 m' or '5+ m' (PASSAGE_BINS_M)."""
+    lo = PATH_WIDTH_M
+    for b in PASSAGE_BINS_M:
+        if width_m < b:
+            return "%g-%g m" % (lo, b)
+        lo = b
+    return "%g+ m" % lo
+
+
 def wide_path_exists(world, width_m=PATH_WIDTH_M, cell_m=CHECK_CELL_M):
     """Flood fill from the start over cells keeping width/2 from obstacles and bounds; True if it
     reaches the goal circle."""

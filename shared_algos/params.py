@@ -56,14 +56,18 @@ PRESETS = {
         # VFH+ obstacle enlargement (vehicle radius + safety margin) instead of smoothing: l = 5
         # of 24 sectors spreads one obstacle over 165 deg and hides 4 m gaps; enlargement widens
         # a cell only by asin(r / d). Two thresholds (VFH+ hysteresis). The selection stays the
-        # thesis's (cost weights 0) with the side commitment below; a valley of 4 sectors
-        # (60 deg) or more counts as wide
+        # thesis's (cost weights 0) with the side commitment below. Every free sector is a
+        # candidate valley (wide_valley_sectors 0, as in Borenstein & Koren's VFH: a narrow
+        # valley is flown through its centre, eq. 4.6 with k_f at its far border): after the
+        # enlargement a free sector already clears every cell by radius + margin, and a 4 m gap
+        # seen from 4 m is only 2-3 sectors wide. 400 mixed worlds at 1.5 m/s: 91 % success
+        # against 82.75 % with wide = 3 (4 sectors)
         "vfh.profile": "vfh_plus",
         "vfh.smoothing_l": 0,
         "vfh.cost_target_mu1": 0,
         "vfh.cost_heading_mu2": 0,
         "vfh.cost_previous_mu3": 0,
-        "vfh.wide_valley_sectors": 3,
+        "vfh.wide_valley_sectors": 0,
         # keep going round the same side of an obstacle (stops left/right flip-flops at walls)
         "vfh.side_hysteresis_sectors": 4,
         # a hit needs 40/255 of an echo arc in the cell (thesis 3.2.1 probability): a 60 deg

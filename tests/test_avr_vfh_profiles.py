@@ -26,10 +26,14 @@ VARIANTS = {
     "vfh_plus": dict(NO_COST, **{"vfh.profile": "vfh_plus", "vfh.smoothing_l": 0}),
     "vfh_plus_big": dict(NO_COST, **{"vfh.profile": "vfh_plus", "vfh.smoothing_l": 1, "vfh.vehicle_radius_cm": 200,
                                      "vfh.safety_margin_cm": 60, "vfh.hysteresis_pct": 30, "vfh.window_cm": 0}),
+    # without enlargement a sector near a diagonal can stay below the threshold even with every
+    # cell certain (few cell centres in it): these keep a 4-sector wide valley, so an all-certain
+    # grid still hovers and the HOVER path is exercised
     "vfh_plus_no_enlarge": dict(NO_COST, **{"vfh.profile": "vfh_plus", "vfh.smoothing_l": 0,
-                                            "vfh.vehicle_radius_cm": 0, "vfh.safety_margin_cm": 0}),
-    "thesis_l0": {"vfh.profile": "thesis", "vfh.smoothing_l": 0},
-    "thesis_l2": {"vfh.profile": "thesis", "vfh.smoothing_l": 2},
+                                            "vfh.vehicle_radius_cm": 0, "vfh.safety_margin_cm": 0,
+                                            "vfh.wide_valley_sectors": 3}),
+    "thesis_l0": {"vfh.profile": "thesis", "vfh.smoothing_l": 0, "vfh.wide_valley_sectors": 3},
+    "thesis_l2": {"vfh.profile": "thesis", "vfh.smoothing_l": 2, "vfh.wide_valley_sectors": 3},
 }
 RUNNERS = ("host", "avr")
 

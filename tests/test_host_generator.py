@@ -85,4 +85,39 @@ def test_bench_summary_breaks_results_down_by_content():
     text = format_summary({"worlds": 3, "kind": "mixed", "seed": 1, "target": "inprocess", "preset": "project",
                            "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0, "wall_time_s": 1.0,
                            "avoidance": s, "baseline": None})
-    assert "wall     2 worlds:  50.0% success (goal 1, time_limit 1)" in text
+    assert "wall       2 worlds:  50.0% success (goal 1, time_limit 1)" in text
+
+
+@pytest.mark.parametrize("gap_m", [3.4, 4.2, 6.0])
+def test_passage_width_finds_the_gap_of_a_hand_made_wall(gap_m):
+    # the only way is the gap: its width is the passage, to the bisection's 0.1 m plus the
+    # 0.25 m cells of the path check
+    w = _wall_world(gap_m)
+    assert G.passage_width_m(w) == pytest.approx(gap_m, abs=0.35)
+
+
+def test_passage_width_limits_and_labels():
+    def open_w(x_min):
+        return World({"bounds_m": {"x_min": x_min, "x_max": 40, "y_min": -15, "y_max": 15},
+                      "start": {"x_m": 0, "y_m": 0}, "goal": {"x_m": 30, "y_m": 0}, "obstacles": []})
+    assert G.passage_width_m(open_w(-10)) == 12.0            # wider than the search: its top
+    # the bounds count: a start 5 m from the edge leaves a path at most 10 m wide
+    assert G.passage_width_m(open_w(-5)) == pytest.approx(10.0, abs=0.35)
+    assert G.passage_width_m(_wall_world(2.5)) == 3.0        # below the guarantee: its bottom
+    assert [G.passage_label(x) for x in (3.0, 3.49, 3.5, 4.9, 5.0, 12.0)] == [
+        "3-3.5 m", "3-3.5 m", "3.5-4 m", "4-5 m", "5+ m", "5+ m"]
+
+
+def test_bench_summary_breaks_results_down_by_passage():
+    from host.bench import summarise, format_summary
+    rows = [{"seed": s, "success": ok, "collisions": 0, "min_clearance_m": 1.0, "path_efficiency": 0.5,
+             "end_reason": "goal" if ok else "time_limit", "steps": 10, "content": "wall", "passage_m": p}
+            for s, ok, p in ((1, False, 3.2), (2, True, 3.3), (3, True, 7.5))]
+    s = summarise(rows)
+    assert s["by_passage"] == {"3-3.5 m": {"worlds": 2, "success_rate": 0.5, "end_reasons": {"goal": 1, "time_limit": 1}},
+                               "5+ m": {"worlds": 1, "success_rate": 1.0, "end_reasons": {"goal": 1}}}
+    text = format_summary({"worlds": 3, "kind": "mixed", "seed": 1, "target": "inprocess", "preset": "project",
+                           "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0, "wall_time_s": 1.0,
+                           "avoidance": s, "baseline": None})
+    assert "by narrowest passage:" in text
+    assert "3-3.5 m    2 worlds:  50.0% success (goal 1, time_limit 1)" in text
