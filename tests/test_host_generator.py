@@ -74,17 +74,24 @@ def test_content_label_tells_walls_houses_and_trees():
     assert labels == {"wall", "house", "trees"}
 
 
-def test_bench_summary_breaks_results_down_by_content():
+def _summary_and_text(runs):
+    """bench's summary of runs given as (seed, success, extra fields), and its printed text."""
     from host.bench import summarise, format_summary
-    rows = [{"seed": s, "success": ok, "collisions": 0, "min_clearance_m": 1.0, "path_efficiency": 0.5,
-             "end_reason": "goal" if ok else "time_limit", "steps": 10, "content": c}
-            for s, ok, c in ((1, True, "wall"), (2, False, "wall"), (3, True, "trees"))]
+    rows = [dict({"seed": s, "success": ok, "collisions": 0, "min_clearance_m": 1.0, "path_efficiency": 0.5,
+                  "end_reason": "goal" if ok else "time_limit", "steps": 10}, **extra) for s, ok, extra in runs]
     s = summarise(rows)
+    text = format_summary({"worlds": len(rows), "kind": "mixed", "seed": 1, "target": "inprocess",
+                           "preset": "project", "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0,
+                           "wall_time_s": 1.0, "avoidance": s, "baseline": None})
+    return s, text
+
+
+def test_bench_summary_breaks_results_down_by_content():
+    s, text = _summary_and_text([(1, True, {"content": "wall"}), (2, False, {"content": "wall"}),
+                                 (3, True, {"content": "trees"})])
     assert s["by_content"] == {"wall": {"worlds": 2, "success_rate": 0.5, "end_reasons": {"goal": 1, "time_limit": 1}},
                                "trees": {"worlds": 1, "success_rate": 1.0, "end_reasons": {"goal": 1}}}
-    text = format_summary({"worlds": 3, "kind": "mixed", "seed": 1, "target": "inprocess", "preset": "project",
-                           "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0, "wall_time_s": 1.0,
-                           "avoidance": s, "baseline": None})
+    assert s["by_passage"] == {"?": {"worlds": 3, "success_rate": 0.6667, "end_reasons": {"goal": 2, "time_limit": 1}}}
     assert "wall       2 worlds:  50.0% success (goal 1, time_limit 1)" in text
 
 
@@ -109,15 +116,9 @@ def test_passage_width_limits_and_labels():
 
 
 def test_bench_summary_breaks_results_down_by_passage():
-    from host.bench import summarise, format_summary
-    rows = [{"seed": s, "success": ok, "collisions": 0, "min_clearance_m": 1.0, "path_efficiency": 0.5,
-             "end_reason": "goal" if ok else "time_limit", "steps": 10, "content": "wall", "passage_m": p}
-            for s, ok, p in ((1, False, 3.2), (2, True, 3.3), (3, True, 7.5))]
-    s = summarise(rows)
+    s, text = _summary_and_text([(1, False, {"passage_m": 3.2}), (2, True, {"passage_m": 3.3}),
+                                 (3, True, {"passage_m": 7.5})])
     assert s["by_passage"] == {"3-3.5 m": {"worlds": 2, "success_rate": 0.5, "end_reasons": {"goal": 1, "time_limit": 1}},
                                "5+ m": {"worlds": 1, "success_rate": 1.0, "end_reasons": {"goal": 1}}}
-    text = format_summary({"worlds": 3, "kind": "mixed", "seed": 1, "target": "inprocess", "preset": "project",
-                           "profile": "realistic", "speed_mps": 1.5, "rate_hz": 20.0, "wall_time_s": 1.0,
-                           "avoidance": s, "baseline": None})
     assert "by narrowest passage:" in text
     assert "3-3.5 m    2 worlds:  50.0% success (goal 1, time_limit 1)" in text
