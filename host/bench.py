@@ -35,7 +35,7 @@ class BenchConfig:
 
 
 def _fly(job):
-    kind, seed, target, profile, speed, rate_hz, overrides, vehicle, pilot, fence = job
+    kind, seed, target, profile, speed, rate_hz, overrides, vehicle, pilot, fence, with_passage = job
     w = generate(kind, seed)
     cfg = SimConfig(world=w, target=target, profile=profile, speed_mps=speed, seed=seed, rate_hz=rate_hz,
                     keep_history=False, board_overrides=overrides, vehicle=vehicle, pilot=pilot, fence=fence)
@@ -45,7 +45,8 @@ def _fly(job):
             "steer_offset_deg_mean", "away_from_goal_s", "modes", "goal_distance_m")
     out = {k: m[k] for k in keep}
     out["content"] = content_label(w)
-    out["passage_m"] = passage_width_m(w)
+    if with_passage:
+        out["passage_m"] = passage_width_m(w)
     return out
 
 
@@ -89,10 +90,10 @@ def run_bench(cfg, show_progress=True):
     for i in range(cfg.worlds):
         s = cfg.seed + i
         jobs.append(("avoid", (cfg.kind, s, cfg.target, cfg.profile, cfg.speed_mps, cfg.rate_hz,
-                               cfg.board_overrides, cfg.vehicle, cfg.pilot, cfg.fence)))
+                               cfg.board_overrides, cfg.vehicle, cfg.pilot, cfg.fence, True)))
         if cfg.baseline:
             jobs.append(("baseline", (cfg.kind, s, "pilot", cfg.profile, cfg.speed_mps, cfg.rate_hz, {},
-                                      cfg.vehicle, cfg.pilot, "off")))
+                                      cfg.vehicle, cfg.pilot, "off", False)))
     prog = Progress(len(jobs), "bench %s x%d" % (cfg.kind, cfg.worlds), enabled=show_progress)
     t0 = time.monotonic()
     results = {"avoid": [], "baseline": []}
@@ -109,6 +110,10 @@ def run_bench(cfg, show_progress=True):
                 prog.update(n)
     prog.close()
     wall = time.monotonic() - t0
+    # the world's passage width, computed once (in its avoidance job), for both summaries
+    passage = {r["seed"]: r["passage_m"] for r in results["avoid"]}
+    for r in results["baseline"]:
+        r["passage_m"] = passage[r["seed"]]
     avoid = summarise(results["avoid"])
     sim_s = sum(r["flight_time_s"] for r in results["avoid"]) + sum(r["flight_time_s"] for r in results["baseline"])
     out = {"kind": cfg.kind, "worlds": cfg.worlds, "seed": cfg.seed, "target": cfg.target,

@@ -171,17 +171,19 @@ def straight_line_blocked(world, radius_m=VEHICLE_RADIUS_M):
 PASSAGE_BINS_M = (3.5, 4.0, 5.0)   # by_passage bins: [3, 3.5), [3.5, 4), [4, 5), [5, ...)
 
 
-def passage_width_m(world, lo_m=PATH_WIDTH_M, hi_m=12.0, tol_m=0.1):
-    """The width of the widest path from start to goal (its narrowest passage): bisection on
-    ``wide_path_exists`` between lo_m (which must hold, as the generator guarantees) and hi_m,
-    to tol_m. Returns lo_m if even that has no path, hi_m if hi_m still has one."""
-    if not wide_path_exists(world, width_m=lo_m):
+def passage_width_m(world, lo_m=PATH_WIDTH_M, hi_m=12.0, tol_m=0.1, cell_m=CHECK_CELL_M):
+    """The width of the widest path from start to goal (its narrowest passage): bisection on the
+    flood fill of ``wide_path_exists`` (over one clearance grid) between lo_m (which must hold,
+    as the generator guarantees) and hi_m, to tol_m. Returns lo_m if even that has no path, hi_m
+    if hi_m still has one."""
+    grid = _room_grid(world, cell_m)
+    if not _reaches(grid, lo_m / 2.0):
         return lo_m
-    if wide_path_exists(world, width_m=hi_m):
+    if _reaches(grid, hi_m / 2.0):
         return hi_m
     while hi_m - lo_m > tol_m:
         mid = 0.5 * (lo_m + hi_m)
-        if wide_path_exists(world, width_m=mid):
+        if _reaches(grid, mid / 2.0):
             lo_m = mid
         else:
             hi_m = mid
@@ -201,20 +203,30 @@ def passage_label(width_m):
 def wide_path_exists(world, width_m=PATH_WIDTH_M, cell_m=CHECK_CELL_M):
     """Flood fill from the start over cells keeping width/2 from obstacles and bounds; True if it
     reaches the goal circle."""
-    half = width_m / 2.0
+    return _reaches(_room_grid(world, cell_m), width_m / 2.0)
+
+
+def _room_grid(world, cell_m):
+    """(room, goal, start) on a cell_m grid: room = each cell centre's distance to the nearest
+    obstacle or bound, goal = the cells in the goal circle, start = the start's cell index."""
     xs = np.arange(world.x_min + cell_m / 2, world.x_max, cell_m)
     ys = np.arange(world.y_min + cell_m / 2, world.y_max, cell_m)
     clear = world.clearance_grid(xs, ys)
     px, py = np.meshgrid(xs, ys, indexing="ij")
     edge = np.minimum.reduce([px - world.x_min, world.x_max - px, py - world.y_min, world.y_max - py])
-    free = (clear >= half) & (edge >= half)
     goal = np.hypot(px - world.goal_x_m, py - world.goal_y_m) <= world.goal_radius_m
-    i0 = int(np.argmin(np.abs(xs - world.start_x_m)))
-    j0 = int(np.argmin(np.abs(ys - world.start_y_m)))
-    if not free[i0, j0]:
+    start = (int(np.argmin(np.abs(xs - world.start_x_m))), int(np.argmin(np.abs(ys - world.start_y_m))))
+    return np.minimum(clear, edge), goal, start
+
+
+def _reaches(grid, half_m):
+    """True if the cells with at least half_m of room connect the start to the goal circle."""
+    room, goal, start = grid
+    free = room >= half_m
+    if not free[start]:
         return False
     reach = np.zeros_like(free)
-    reach[i0, j0] = True
+    reach[start] = True
     while True:
         grow = reach.copy()
         grow[1:, :] |= reach[:-1, :]
