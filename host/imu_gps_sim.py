@@ -10,7 +10,9 @@ GPS: fixes at ``rate_hz`` (NEO-6M: 1-5 Hz) in integer 1e-7 deg. Per axis, the er
 first-order Gauss-Markov process (time constant ``drift_tau_s``, stationary sigma
 ``drift_sigma_m``) plus white noise ``white_sigma_m``: the CEP is about 1.18 sqrt(drift^2 +
 white^2) ~ 2.5 m, but successive fixes are strongly correlated (a slow drift), as on the real
-receiver.
+receiver. Each fix also carries the receiver's Doppler velocity as speed and course over ground
+(NMEA RMC): the true ground velocity plus white noise ``vel_sigma_mps`` per axis (datasheet
+velocity accuracy 0.1 m/s).
 """
 import math
 
@@ -96,6 +98,7 @@ class GpsSimSettings:
         self.drift_tau_s = 300.0    # s: Gauss-Markov correlation time of the slow error
         self.drift_sigma_m = 2.0    # m per axis, stationary
         self.white_sigma_m = 0.3    # m per axis
+        self.vel_sigma_mps = 0.1    # m/s per axis: Doppler velocity (NEO-6M datasheet: 0.1 m/s)
         self.sats = 8
         for k, v in kw.items():
             if not hasattr(self, k):
@@ -119,9 +122,12 @@ class GpsSim:
         self.lon_e7 = 0
         self.fix = P.GPS_NO_FIX
         self.error_m = (0.0, 0.0)
+        self.speed_cm_s = 0
+        self.course_cdeg = 0
 
-    def step(self, t_s, x_m, y_m):
-        """Advance to t_s; when a fix is due, make one at the true (x, y). Returns True on a new fix."""
+    def step(self, t_s, x_m, y_m, vn_mps=0.0, ve_mps=0.0):
+        """Advance to t_s; when a fix is due, make one at the true (x, y), with the true ground
+        velocity (vn, ve) plus white noise as speed and course. Returns True on a new fix."""
         if t_s + 1e-9 < self.next_fix_s:
             return False
         s = self.s
@@ -132,6 +138,11 @@ class GpsSim:
         ey = float(self.drift_m[1] + w[1])
         self.error_m = (ex, ey)
         self.lat_e7, self.lon_e7 = ned_to_fix_e7(self.lat0, self.lon0, x_m + ex, y_m + ey)
+        dv = self.rng.standard_normal(2) * s.vel_sigma_mps
+        vn = vn_mps + float(dv[0])
+        ve = ve_mps + float(dv[1])
+        self.speed_cm_s = min(65535, int(round(math.hypot(vn, ve) * 100.0)))
+        self.course_cdeg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
         self.fix = P.GPS_FIX_3D
         self.seq = (self.seq + 1) & 0xFF
         self.next_fix_s += self.period_s

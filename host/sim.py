@@ -202,7 +202,7 @@ class Simulator:
                 rc_us = self.ppm.transmit(rc_true)
                 fresh = self.sonars.step(w, st.x_m, st.y_m, st.yaw_rad, t_s * 1000.0)
                 gyro, acc, mag = self.imu.sample(st)
-                self.gps.step(t_s, st.x_m, st.y_m)
+                self.gps.step(t_s, st.x_m, st.y_m, st.vn_mps, st.ve_mps)
                 m.t_us = t_us & 0xFFFFFFFF
                 m.range_cm = list(self.sonars.range_cm)
                 m.sonar_fresh = fresh
@@ -215,6 +215,9 @@ class Simulator:
                 m.gps_fix = self.gps.fix
                 m.gps_sats = int(self.gps.s.sats)
                 m.gps_seq = self.gps.seq
+                m.gps_vel_valid = 1 if self.gps.fix != P.GPS_NO_FIX else 0
+                m.gps_speed_cm_s = self.gps.speed_cm_s
+                m.gps_course_cdeg = self.gps.course_cdeg
                 m.rc_us = rc_us
                 m.rc_flags = 0
                 frame = target.encoder.encode(m)   # one sequence counter per sender

@@ -82,7 +82,12 @@ PRESETS = {
         # half the thesis's steering roll: in angle mode a held roll is a sideways acceleration
         # the board cannot measure (200 mixed worlds at 1.5 m/s: 0.5 % collisions, 10 deg: 5 %)
         "strategy.max_roll_deg": 5,
-        "strategy.brake_distance_cm": 250,
+        # the lean-away brakes on the GPS velocity toward the nearest certain cell (ArduPilot
+        # AC_Avoid's sqrt(2 a d) speed limit), not on distance alone: the distance rule leaned
+        # back from every gap edge within 2.5 m and kept the vehicle out of 4 m wall gaps. Within
+        # 4 m, so that 2.5 m/s can still stop (docs/design.md)
+        "strategy.brake_mode": "velocity",
+        "strategy.brake_distance_cm": 400,
         "strategy.roll_blend": "add",
         "strategy.hover_yaw": "pilot",
     },

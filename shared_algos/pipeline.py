@@ -39,6 +39,7 @@ from shared_algos.vfh import Vfh, HOVER
 from shared_algos.strategy import Strategy, MODE_PASSTHROUGH, MODE_STEER, MODE_HOVER, MODE_FAILSAFE
 from shared_algos.sonar_layout import SonarLayout, RANGE_INVALID, RANGE_NO_ECHO
 from shared_algos import rc as RC
+from shared_algos.trig import sin_q14, cos_q14
 
 PARAMS = (
     param("watchdog_timeout_us", "us", 200000, 20000, 5000000, "project (ArduPilot 200 ms)", None,
@@ -92,6 +93,7 @@ class Pipeline:
         self.fence = Fence(config.fence)
         self.cals = RC.calibrations_from_settings(config.rc, 4)
         self.strategy = Strategy(self.cals, config.strategy)
+        self.max_speed_cm_s = int(config.nav.max_speed_m_s * 100.0)
         self.switch_on_us = config.rc.switch_on_us
         n = self.layout.count
         self.n_sonars = n
@@ -114,6 +116,9 @@ class Pipeline:
         self.ahrs.reset()
         self.nav = DeadReckoning(self.config.nav)
         self.tracker = PositionTracker(self.config.nav)
+        self.vel_fix_us = -1
+        self.vel_n_cm_s = 0
+        self.vel_e_cm_s = 0
         self.grid.reset(0, 0)
         self.prev_t_us = -1
         self.last_gps_seq = -1
@@ -192,8 +197,20 @@ class Pipeline:
                 dt_fix = (now_us - self.last_fix_us) * 1e-6 if self.last_fix_us >= 0 else None
                 self.last_fix_us = now_us
                 tr.correct(self.nav.x_m, self.nav.y_m, dt_fix)
+                self._gps_velocity(m, now_us)
         if self.last_fix_us < 0 or now_us - self.last_fix_us > self.settings.gps_timeout_us:
             flags |= P.FLAG_NO_GPS
+        st = self.strategy
+        # the receiver's velocity (NEO-6M: Doppler, 0.1 m/s) for the velocity brake, while the
+        # fix it came with is current
+        st.vel_valid = self.vel_fix_us >= 0 and not (flags & P.FLAG_NO_GPS) \
+            and now_us - self.vel_fix_us <= self.settings.gps_timeout_us
+        if st.vel_valid:
+            st.vn_cm_s = self.vel_n_cm_s
+            st.ve_cm_s = self.vel_e_cm_s
+        else:
+            st.vn_cm_s = 0
+            st.ve_cm_s = 0
         if flags & P.FLAG_NO_GPS:
             tr.vx_m_s = 0.0      # map hold: no prediction on a stale velocity
             tr.vy_m_s = 0.0
@@ -201,6 +218,22 @@ class Pipeline:
             self.x_cm = int(math.floor(tr.x_m * 100.0 + 0.5))
             self.y_cm = int(math.floor(tr.y_m * 100.0 + 0.5))
         return flags
+
+    def _gps_velocity(self, m, now_us):
+        """Speed and course of an accepted fix -> NED velocity in cm/s (Q14 sine table: integer,
+        as on the boards). A fix without a velocity, a course outside 0..35999 or a speed above
+        nav.max_speed_m_s leaves the last one to age out."""
+        if not m.gps_vel_valid:
+            return
+        sp = m.gps_speed_cm_s
+        c = m.gps_course_cdeg
+        if isinstance(sp, bool) or not isinstance(sp, int) or isinstance(c, bool) or not isinstance(c, int):
+            return
+        if sp < 0 or sp > self.max_speed_cm_s or c < 0 or c >= 36000:
+            return
+        self.vel_n_cm_s = (sp * cos_q14(c)) >> 14
+        self.vel_e_cm_s = (sp * sin_q14(c)) >> 14
+        self.vel_fix_us = now_us
 
     def _sonars(self, m, now_us):
         """Latest usable range per sonar into self.ranges_cm: stale or dead -> RANGE_INVALID.

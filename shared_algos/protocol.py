@@ -27,7 +27,7 @@ from shared_algos._compat import const
 
 SYNC1 = const(0xA5)
 SYNC2 = const(0x5A)
-PROTOCOL_VERSION = const(1)
+PROTOCOL_VERSION = const(2)
 HEADER_LEN = const(7)
 CRC_LEN = const(2)
 OVERHEAD = const(9)
@@ -147,6 +147,9 @@ SENSOR_FIELDS = (
     ("gps_fix", "B", 1, "GPS_NO_FIX / GPS_FIX_2D / GPS_FIX_3D"),
     ("gps_sats", "B", 1, "satellites used"),
     ("gps_seq", "B", 1, "+1 for every new fix (wraps)"),
+    ("gps_vel_valid", "B", 1, "1: gps_speed_cm_s and gps_course_cdeg hold this fix's velocity; 0: none"),
+    ("gps_speed_cm_s", "H", 1, "GPS ground speed, cm/s (NMEA RMC speed, UBX NAV-VELNED, MAVLink GPS_RAW_INT.vel)"),
+    ("gps_course_cdeg", "H", 1, "GPS course over ground, cdeg clockwise from true north, 0..35999"),
     ("rc_us", "H", RC_CHANNELS, "RC in ch1..ch8, us (0 = channel absent)"),
     ("rc_flags", "B", 1, "RC_* bits"),
 )

@@ -27,7 +27,7 @@ from array import array
 from shared_algos._compat import const
 from shared_algos._settings import Settings, param
 from shared_algos.rc import RcCalibration, angle_cdeg_to_pwm_us
-from shared_algos.trig import wrap_signed_cdeg, sin_q14, cos_q14
+from shared_algos.trig import wrap_signed_cdeg, sin_q14, cos_q14, isqrt
 from shared_algos.rc import pwm_to_angle_cdeg
 
 MODE_PASSTHROUGH = const(0)
@@ -60,6 +60,18 @@ PARAMS = (
           "steering or hovering; 0 = off (thesis)."),
     param("brake_max_deg", "deg", 30, 0, 90, "ArduPilot AVOID_ANGLE_MAX", 0,
           "Largest lean-away stick angle (eq. 4.7 degrees), reached at distance 0."),
+    param("brake_mode", "", "distance", ("distance", "velocity"), None, "ArduPilot AC_Avoid / project", None,
+          "Lean-away rule: 'distance' = lean grows as the nearest certain cell comes nearer; "
+          "'velocity' = lean only while the velocity toward it exceeds sqrt(2 a (d - stop)) "
+          "(needs nav.inertial_tau_ms; without a velocity estimate the distance rule is used)."),
+    param("brake_accel_cm_s2", "cm/s^2", 150, 10, 1000, "project (ArduPilot AVOID_ACCEL_MAX)", None,
+          "Velocity brake: the deceleration the allowed approach speed assumes."),
+    param("brake_stop_cm", "cm", 90, 0, 500, "project", None,
+          "Velocity brake: distance to the nearest certain cell's centre at which the allowed "
+          "approach speed reaches 0 (vehicle radius + margin + half a cell)."),
+    param("brake_gain_cdeg_per_cm_s", "cdeg/(cm/s)", 50, 1, 1000, "project", None,
+          "Velocity brake: lean-away angle per cm/s of approach speed above the allowed one "
+          "(50 = 5 deg per 0.1 m/s), up to brake_max_deg."),
     param("lean_in_passthrough", "bool", False, None, None, "project", False,
           "Also lean away from a near obstacle while the pilot passes through."),
     param("roll_blend", "", "replace", ("replace", "add"), None, "4.2.1 / project", None,
@@ -122,6 +134,12 @@ class Strategy:
         self.lean_pitch_cdeg = 0
         self.slow_q8 = 256
         self.fwd_sign = 1 if s.elevator_forward == "high" else -1
+        # ground velocity (NED, cm/s) for the velocity brake; the pipeline sets them every step
+        self.vn_cm_s = 0
+        self.ve_cm_s = 0
+        self.vel_valid = False
+        self.approach_cm_s = 0
+        self.allowed_cm_s = 0
 
     def _plausible(self, pwm_us, k):
         if isinstance(pwm_us, bool) or not isinstance(pwm_us, int):
@@ -264,8 +282,23 @@ class Strategy:
         d = vfh.near_cm
         if not dist or not s.brake_max_deg or d < 0 or d >= dist:
             return
-        lean = (s.brake_max_deg * 100 * (dist - d)) // dist
         width = vfh.sector_cdeg
-        rel = vfh.near_sector * width + width // 2 - yaw_cdeg
+        bearing = vfh.near_sector * width + width // 2
+        if s.brake_mode == "velocity" and self.vel_valid:
+            # approach speed toward the cell (Q14 unit vector) against sqrt(2 a (d - stop))
+            v = (self.vn_cm_s * cos_q14(bearing) + self.ve_cm_s * sin_q14(bearing)) >> 14
+            room = d - s.brake_stop_cm
+            allowed = isqrt(2 * s.brake_accel_cm_s2 * room) if room > 0 else 0
+            self.approach_cm_s = v
+            self.allowed_cm_s = allowed
+            if v <= allowed:
+                return
+            lean = (v - allowed) * s.brake_gain_cdeg_per_cm_s
+            top = s.brake_max_deg * 100
+            if lean > top:
+                lean = top
+        else:
+            lean = (s.brake_max_deg * 100 * (dist - d)) // dist
+        rel = bearing - yaw_cdeg
         self.lean_roll_cdeg = -_mul_q(lean, sin_q14(rel), 14)
         self.lean_pitch_cdeg = -_mul_q(lean, cos_q14(rel), 14)
