@@ -81,6 +81,14 @@ def generate(overrides=None, preset=None):
             else:
                 w("constexpr float %s = %s;%s" % (cname, c_float(default), tail))
         w("")
+    # integer limits the Python stages derive from float settings in float64 (the AVR has no
+    # double: computed here, once, exactly as the stage does)
+    from shared_algos.pipeline import Pipeline
+    pl = Pipeline(cfg)
+    w("// derived (shared_algos.pipeline.Pipeline, computed in float64 as there)")
+    w("constexpr int32_t PIPELINE_MAX_SPEED_CM_S = %d;  // int(nav.max_speed_m_s * 100): GPS velocity limit"
+      % pl.max_speed_cm_s)
+    w("")
     w("}  // namespace params")
     return "\n".join(L) + "\n"
 

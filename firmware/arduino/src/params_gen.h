@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0xa781;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0x33d6;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -126,8 +126,14 @@ constexpr uint8_t STRATEGY_CLEAR_WHEN_TARGET_FREE = 1;
 constexpr uint8_t STRATEGY_CLEAR_WHEN = 0;  // "wide_valley"
 constexpr int32_t STRATEGY_FAILSAFE_MARGIN_US = 100;  // us
 constexpr int32_t STRATEGY_SLOW_PCT = 100;  // %
-constexpr int32_t STRATEGY_BRAKE_DISTANCE_CM = 250;  // cm
+constexpr int32_t STRATEGY_BRAKE_DISTANCE_CM = 400;  // cm
 constexpr int32_t STRATEGY_BRAKE_MAX_DEG = 30;  // deg
+constexpr uint8_t STRATEGY_BRAKE_MODE_DISTANCE = 0;
+constexpr uint8_t STRATEGY_BRAKE_MODE_VELOCITY = 1;
+constexpr uint8_t STRATEGY_BRAKE_MODE = 1;  // "velocity"
+constexpr int32_t STRATEGY_BRAKE_ACCEL_CM_S2 = 150;  // cm/s^2
+constexpr int32_t STRATEGY_BRAKE_STOP_CM = 90;  // cm
+constexpr int32_t STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S = 50;  // cdeg/(cm/s)
 constexpr bool STRATEGY_LEAN_IN_PASSTHROUGH = false;  // bool
 constexpr uint8_t STRATEGY_ROLL_BLEND_REPLACE = 0;
 constexpr uint8_t STRATEGY_ROLL_BLEND_ADD = 1;
@@ -155,5 +161,8 @@ constexpr int32_t OBSTACLE_DISTANCE_MAX_DISTANCE_CM = 0;  // cm
 constexpr uint8_t OBSTACLE_DISTANCE_ORIENTATION_MODE_CUSTOM = 0;
 constexpr uint8_t OBSTACLE_DISTANCE_ORIENTATION_MODE_NEAREST45 = 1;
 constexpr uint8_t OBSTACLE_DISTANCE_ORIENTATION_MODE = 0;  // "custom"
+
+// derived (shared_algos.pipeline.Pipeline, computed in float64 as there)
+constexpr int32_t PIPELINE_MAX_SPEED_CM_S = 2000;  // int(nav.max_speed_m_s * 100): GPS velocity limit
 
 }  // namespace params

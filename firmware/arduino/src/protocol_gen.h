@@ -8,7 +8,7 @@ namespace proto {
 
 constexpr uint8_t SYNC1 = 165;
 constexpr uint8_t SYNC2 = 90;
-constexpr uint8_t PROTOCOL_VERSION = 1;
+constexpr uint8_t PROTOCOL_VERSION = 2;
 constexpr uint8_t HEADER_LEN = 7;
 constexpr uint8_t CRC_LEN = 2;
 constexpr uint8_t OVERHEAD = 9;
@@ -143,8 +143,8 @@ inline void pack(const HelloMsg &m, uint8_t *p) {
     wr_u8(p + 11, (uint8_t)m.grid_size);
 }
 
-// SENSOR (0x10, host->board): 75 payload bytes
-constexpr uint16_t SENSOR_LEN = 75;
+// SENSOR (0x10, host->board): 80 payload bytes
+constexpr uint16_t SENSOR_LEN = 80;
 constexpr uint16_t SENSOR_T_US_OFFSET = 0;  // uint32_t
 constexpr uint16_t SENSOR_RANGE_CM_OFFSET = 4;  // uint16_t[11]
 constexpr uint16_t SENSOR_RANGE_CM_COUNT = 11;
@@ -161,9 +161,12 @@ constexpr uint16_t SENSOR_LON_E7_OFFSET = 51;  // int32_t
 constexpr uint16_t SENSOR_GPS_FIX_OFFSET = 55;  // uint8_t
 constexpr uint16_t SENSOR_GPS_SATS_OFFSET = 56;  // uint8_t
 constexpr uint16_t SENSOR_GPS_SEQ_OFFSET = 57;  // uint8_t
-constexpr uint16_t SENSOR_RC_US_OFFSET = 58;  // uint16_t[8]
+constexpr uint16_t SENSOR_GPS_VEL_VALID_OFFSET = 58;  // uint8_t
+constexpr uint16_t SENSOR_GPS_SPEED_CM_S_OFFSET = 59;  // uint16_t
+constexpr uint16_t SENSOR_GPS_COURSE_CDEG_OFFSET = 61;  // uint16_t
+constexpr uint16_t SENSOR_RC_US_OFFSET = 63;  // uint16_t[8]
 constexpr uint16_t SENSOR_RC_US_COUNT = 8;
-constexpr uint16_t SENSOR_RC_FLAGS_OFFSET = 74;  // uint8_t
+constexpr uint16_t SENSOR_RC_FLAGS_OFFSET = 79;  // uint8_t
 struct SensorMsg {
     uint32_t t_us;  // sample time, us (wraps at 2**32)
     uint16_t range_cm[11];  // A0..A10, cm; 0 = no echo, 65535 = no reading
@@ -177,6 +180,9 @@ struct SensorMsg {
     uint8_t gps_fix;  // GPS_NO_FIX / GPS_FIX_2D / GPS_FIX_3D
     uint8_t gps_sats;  // satellites used
     uint8_t gps_seq;  // +1 for every new fix (wraps)
+    uint8_t gps_vel_valid;  // 1: gps_speed_cm_s and gps_course_cdeg hold this fix's velocity; 0: none
+    uint16_t gps_speed_cm_s;  // GPS ground speed, cm/s (NMEA RMC speed, UBX NAV-VELNED, MAVLink GPS_RAW_INT.vel)
+    uint16_t gps_course_cdeg;  // GPS course over ground, cdeg clockwise from true north, 0..35999
     uint16_t rc_us[8];  // RC in ch1..ch8, us (0 = channel absent)
     uint8_t rc_flags;  // RC_* bits
 };
@@ -193,8 +199,11 @@ inline void unpack(const uint8_t *p, SensorMsg &m) {
     m.gps_fix = rd_u8(p + 55);
     m.gps_sats = rd_u8(p + 56);
     m.gps_seq = rd_u8(p + 57);
-    for (uint16_t i = 0; i < 8; i++) m.rc_us[i] = rd_u16(p + 58 + 2 * i);
-    m.rc_flags = rd_u8(p + 74);
+    m.gps_vel_valid = rd_u8(p + 58);
+    m.gps_speed_cm_s = rd_u16(p + 59);
+    m.gps_course_cdeg = rd_u16(p + 61);
+    for (uint16_t i = 0; i < 8; i++) m.rc_us[i] = rd_u16(p + 63 + 2 * i);
+    m.rc_flags = rd_u8(p + 79);
 }
 inline void pack(const SensorMsg &m, uint8_t *p) {
     wr_u32(p + 0, (uint32_t)m.t_us);
@@ -209,8 +218,11 @@ inline void pack(const SensorMsg &m, uint8_t *p) {
     wr_u8(p + 55, (uint8_t)m.gps_fix);
     wr_u8(p + 56, (uint8_t)m.gps_sats);
     wr_u8(p + 57, (uint8_t)m.gps_seq);
-    for (uint16_t i = 0; i < 8; i++) wr_u16(p + 58 + 2 * i, (uint16_t)m.rc_us[i]);
-    wr_u8(p + 74, (uint8_t)m.rc_flags);
+    wr_u8(p + 58, (uint8_t)m.gps_vel_valid);
+    wr_u16(p + 59, (uint16_t)m.gps_speed_cm_s);
+    wr_u16(p + 61, (uint16_t)m.gps_course_cdeg);
+    for (uint16_t i = 0; i < 8; i++) wr_u16(p + 63 + 2 * i, (uint16_t)m.rc_us[i]);
+    wr_u8(p + 79, (uint8_t)m.rc_flags);
 }
 
 // COMMAND (0x20, board->host): 34 payload bytes
@@ -486,7 +498,7 @@ inline uint16_t payload_len(uint8_t msg_type) {
     switch (msg_type) {
     case 0x01: return 4;
     case 0x02: return 12;
-    case 0x10: return 75;
+    case 0x10: return 80;
     case 0x20: return 34;
     case 0x21: return 29;
     case 0x22: return 24;
