@@ -146,6 +146,7 @@ class Companion:
         self.fresh_mask = 0
         self.attitude = None
         self.position = None
+        self.velocity = None
         self.gps_fix = None
         self.gps_seq = 0
         self.rc = None
@@ -181,6 +182,7 @@ class Companion:
             self.attitude = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         elif t == "GLOBAL_POSITION_INT":
             self.position = (msg.lat, msg.lon)
+            self.velocity = (msg.vx, msg.vy)     # cm/s north, east (the autopilot's estimate)
             self.gps_seq = (self.gps_seq + 1) & 0xFF
         elif t == "GPS_RAW_INT":
             self.gps_fix = (min(msg.fix_type, P.GPS_FIX_3D), min(msg.satellites_visible, 255))
@@ -249,7 +251,15 @@ class Companion:
             m.lat_e7, m.lon_e7 = self.position
             fix, sats = self.gps_fix if self.gps_fix is not None else (P.GPS_FIX_3D, 10)
             m.gps_fix, m.gps_sats, m.gps_seq = fix, sats, self.gps_seq
+            if self.velocity is not None:
+                vn, ve = self.velocity
+                m.gps_vel_valid = 1
+                m.gps_speed_cm_s = min(0xFFFF, int(round(math.hypot(vn, ve))))
+                m.gps_course_cdeg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
+            else:
+                m.gps_vel_valid = 0
         else:
+            m.gps_vel_valid = 0
             m.lat_e7 = m.lon_e7 = 0
             m.gps_fix, m.gps_sats, m.gps_seq = P.GPS_NO_FIX, 0, self.gps_seq
         rc = [self.pilot_us(k) for k in range(5)] + [0, 0, 0]

@@ -147,6 +147,24 @@ def test_gps_fix_encodes_position_in_1e7_degrees():
     assert ned_to_fix_e7(0.0, 0.0, 0.0, 0.0) == (0, 0)
 
 
+def test_gps_velocity_is_the_true_ground_velocity_plus_white_noise_as_speed_and_course():
+    s = GpsSimSettings(rate_hz=5)
+    gps = GpsSim(24.9681, 121.1944, s, rng=np.random.default_rng(7))
+    vn, ve = [], []
+    for k in range(2000):
+        assert gps.step(k * 0.2, 0.0, 0.0, 1.2, -0.9)   # 1.5 m/s toward 323.1 deg
+        c = math.radians(gps.course_cdeg / 100.0)
+        vn.append(gps.speed_cm_s / 100.0 * math.cos(c))
+        ve.append(gps.speed_cm_s / 100.0 * math.sin(c))
+        assert 0 <= gps.course_cdeg < 36000
+    # unbiased, with the datasheet's 0.1 m/s per axis (+-10 % for 2000 samples, plus 1 cm/s and
+    # 0.01 deg of rounding)
+    assert np.mean(vn) == pytest.approx(1.2, abs=0.01)
+    assert np.mean(ve) == pytest.approx(-0.9, abs=0.01)
+    assert np.std(vn) == pytest.approx(0.1, rel=0.1)
+    assert np.std(ve) == pytest.approx(0.1, rel=0.1)
+
+
 def test_imu_level_at_rest_and_magnetic_heading_shows_declination():
     quiet = ImuSimSettings(gyro_noise_dps=0.0, accel_noise_g=0.0, vibration_g=0.0, mag_noise_ut=0.0,
                            gyro_bias_dps=0.0, accel_bias_g=0.0, mag_bias_ut=0.0)

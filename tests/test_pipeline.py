@@ -93,7 +93,8 @@ def test_thesis_preset_reproduces_the_literal_settings():
     assert StrategySettings().as_dict() == c.strategy.as_dict()
     assert VfhSettings().as_dict() == c.vfh.as_dict()
     p = Config()
-    assert (p.preset, p.strategy.brake_distance_cm, p.vfh.window_cm) == ("project", 250, 480)
+    assert (p.preset, p.strategy.brake_distance_cm, p.vfh.window_cm) == ("project", 400, 480)
+    assert (p.strategy.brake_mode, c.strategy.brake_mode) == ("velocity", "distance")
     with pytest.raises(ValueError, match="unknown preset 'x'"):
         Config(preset="x")
 
@@ -137,6 +138,45 @@ def test_no_gps_is_flagged_and_position_held():
     fly(p, 10, fix=0)
     assert p.flags & P.FLAG_NO_GPS
     assert (p.x_cm, p.y_cm) == (0, 0)
+
+
+def _fly_with_velocity(p, n, speed, course, valid=1, fix=3, t0=0):
+    for k in range(n):
+        t = t0 + (k + 1) * STEP_US
+        m = sensor(t, gps_seq=k // 5, fix=fix)
+        m.gps_vel_valid, m.gps_speed_cm_s, m.gps_course_cdeg = valid, speed, course
+        p.step(m, t)
+    return t0 + n * STEP_US
+
+
+def test_gps_speed_and_course_become_the_strategys_ned_velocity():
+    import math
+    p = Pipeline()
+    _fly_with_velocity(p, 20, 150, 12000)          # 1.5 m/s toward 120 deg (south-east)
+    st = p.strategy
+    assert st.vel_valid
+    # Q14 sine table: within 1 cm/s of the float reference
+    assert abs(st.vn_cm_s - 150 * math.cos(math.radians(120))) <= 1
+    assert abs(st.ve_cm_s - 150 * math.sin(math.radians(120))) <= 1
+    assert st.vn_cm_s < 0 < st.ve_cm_s
+
+
+@pytest.mark.parametrize("speed, course, valid", [(150, 36000, 1), (150, 65535, 1), (2001, 0, 1), (150, 0, 0)])
+def test_implausible_or_missing_gps_velocity_is_not_used(speed, course, valid):
+    # a course outside 0..35999, a speed above nav.max_speed_m_s (20 m/s), or no velocity
+    p = Pipeline()
+    _fly_with_velocity(p, 20, speed, course, valid)
+    assert not p.strategy.vel_valid and (p.strategy.vn_cm_s, p.strategy.ve_cm_s) == (0, 0)
+
+
+def test_gps_velocity_ages_out_with_the_fix():
+    p = Pipeline()
+    t = _fly_with_velocity(p, 20, 100, 0)
+    assert p.strategy.vel_valid and p.strategy.vn_cm_s == 100
+    # the fix is lost: past gps_timeout_us (2 s) the velocity is no longer trusted
+    _fly_with_velocity(p, 60, 100, 0, fix=0, t0=t)
+    assert p.flags & P.FLAG_NO_GPS
+    assert not p.strategy.vel_valid
 
 
 def test_out_of_limit_range_is_flagged_and_never_free():

@@ -29,7 +29,7 @@ def test_crc16_matches_bitwise_reference():
 
 def test_payload_lengths_are_what_the_tables_say():
     # SENSOR: u32 + 11*u16 + u16 + 9*i16 + u8 + 2*i32 + 3*u8 + 8*u16 + u8
-    assert P.PAYLOAD_LEN[P.MSG_SENSOR] == 4 + 22 + 2 + 18 + 1 + 8 + 3 + 16 + 1
+    assert P.PAYLOAD_LEN[P.MSG_SENSOR] == 4 + 22 + 2 + 18 + 1 + 8 + 3 + 5 + 16 + 1
     assert P.PAYLOAD_LEN[P.MSG_COMMAND] == 4 + 8 + 1 + 2 + 1 + 2 + 6 + 8 + 2
     assert P.MAX_FRAME == P.PAYLOAD_LEN[P.MSG_GRID] + 9
 
@@ -165,7 +165,7 @@ def test_field_out_of_range_names_the_message():
         P.pack_payload(m)
     with pytest.raises(ValueError, match="has no field 'nope'"):
         P.Message(P.MSG_PING, nope=1)
-    with pytest.raises(ValueError, match="SENSOR payload must be 75 bytes"):
+    with pytest.raises(ValueError, match="SENSOR payload must be 80 bytes"):
         P.unpack_payload(P.MSG_SENSOR, b"\x00" * 10)
 
 

@@ -103,6 +103,51 @@ def test_lean_away_from_the_nearest_obstacle():
     assert (s.lean_roll_cdeg, s.lean_pitch_cdeg) == (0, 0) and s.out_us[2] == 1508
 
 
+def _vbrake(**kw):
+    return Strategy([CAL] * 4, StrategySettings(brake_mode="velocity", brake_distance_cm=400, brake_max_deg=30,
+                                                brake_accel_cm_s2=150, brake_stop_cm=90,
+                                                brake_gain_cdeg_per_cm_s=50, **kw))
+
+
+def test_velocity_brake_leans_only_above_the_allowed_approach_speed():
+    # GIVEN a certain cell due north (sector 0, centre 7.5 deg) at 240 cm, heading north: the
+    # allowed approach speed is sqrt(2 * 150 cm/s^2 * (240 - 90) cm) = 212 cm/s (floor)
+    import math
+    allowed = int(math.sqrt(2 * 150 * (240 - 90)))
+    vfh = FakeVfh(True, True, near_cm=240, near_sector=0)
+    s = _vbrake()
+    # WHEN flying north at 2.5 m/s (approach = 250 cos 7.5 deg, floored as the Q14 product)
+    s.vel_valid, s.vn_cm_s, s.ve_cm_s = True, 250, 0
+    s.step(PILOT, 0, vfh, HOVER)
+    approach = (250 * 16244) >> 14
+    assert (s.approach_cm_s, s.allowed_cm_s) == (approach, allowed)
+    # THEN the lean is 50 cdeg per cm/s of excess, straight back from the cell's bearing
+    lean = (approach - allowed) * 50
+    assert 0 < lean < 3000
+    assert s.lean_pitch_cdeg == -((lean * 16244) >> 14)
+    assert s.lean_roll_cdeg == -((lean * 2139) >> 14)
+    # a slower approach, a retreat and a sideways pass (approach <= allowed) lean not at all
+    for vn, ve in ((200, 0), (-150, 0), (0, 250)):
+        s.vn_cm_s, s.ve_cm_s = vn, ve
+        s.step(PILOT, 0, vfh, HOVER)
+        assert (s.lean_roll_cdeg, s.lean_pitch_cdeg) == (0, 0), (vn, ve)
+    # within brake_stop_cm nothing is allowed: any approach leans, clamped to brake_max_deg
+    s.vn_cm_s, s.ve_cm_s = 500, 0
+    s.step(PILOT, 0, FakeVfh(True, True, near_cm=60, near_sector=0), HOVER)
+    assert s.allowed_cm_s == 0
+    assert s.lean_pitch_cdeg == -((3000 * 16244) >> 14)
+
+
+def test_velocity_brake_falls_back_to_the_distance_rule_without_a_velocity():
+    vfh = FakeVfh(True, True, near_cm=200, near_sector=0)
+    s = _vbrake()
+    s.vel_valid, s.vn_cm_s, s.ve_cm_s = False, 0, 0
+    s.step(PILOT, 0, vfh, HOVER)
+    d = Strategy([CAL] * 4, StrategySettings(brake_distance_cm=400, brake_max_deg=30))
+    d.step(PILOT, 0, vfh, HOVER)
+    assert (s.lean_roll_cdeg, s.lean_pitch_cdeg) == (d.lean_roll_cdeg, d.lean_pitch_cdeg) != (0, 0)
+
+
 def test_speed_control_scales_forward_stick_by_heading_density():
     s = Strategy([CAL] * 4, StrategySettings(slow_pct=100))
     pilot = [1300, 1508, 1700, 1508]        # forward stick: 192 us above centre

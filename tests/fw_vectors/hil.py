@@ -64,6 +64,9 @@ def sensor_frame(k):
         m.gps_seq = (k // 10) & 0xFF            # 5 Hz fixes
         m.lat_e7 = LAT0_E7 + (k // 10) * 18      # ~0.2 m north per fix: 1 m/s
         m.lon_e7 = LON0_E7
+        m.gps_vel_valid = 1                      # the receiver's Doppler velocity: 1 m/s north
+        m.gps_speed_cm_s = 100
+        m.gps_course_cdeg = 0
     if 400 <= k < 500:
         m.rc_us = [0] * P.RC_CHANNELS
         m.rc_flags = P.RC_SIGNAL_LOST

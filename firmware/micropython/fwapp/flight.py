@@ -148,8 +148,13 @@ class FlightLoop:
             m.gps_fix = gps.fix
             m.gps_sats = gps.sats if gps.sats < 255 else 255
             m.gps_seq = gps.seq
+            # RMC's speed and course over ground (the receiver's Doppler velocity)
+            m.gps_vel_valid = 1 if gps.rmc_valid else 0
+            m.gps_speed_cm_s = gps.speed_cm_s if gps.speed_cm_s < 65535 else 65535
+            m.gps_course_cdeg = gps.course_cdeg
         else:
             m.gps_fix = P.GPS_NO_FIX
+            m.gps_vel_valid = 0
         tm.lap(ST_GPS)
         # avoid
         p = self.pipeline
