@@ -18,8 +18,11 @@ from shared_algos.global_grid import GlobalGrid
 from shared_algos.local_grid import LocalGrid
 from shared_algos.params import Config
 from shared_algos.pid import make_cascade
+from shared_algos.rc import calibrations_from_settings
 from shared_algos.sonar_layout import SonarLayout
-from shared_algos.vfh import Vfh
+from shared_algos.strategy import Strategy
+from shared_algos.trig import isqrt, sin_q14, cos_q14
+from shared_algos.vfh import Vfh, HOVER
 from tools.simavr import sim
 from tools.simavr import vectors as V
 
@@ -148,12 +151,17 @@ def vfh_vectors(seed=3, n=200):
         heading = rng.randrange(0, 36000)
         d = v.step(cert, target, heading)
         recs.append(V.rec("V", bytes(cert) + struct.pack("<ii", target, heading)))
-        out = struct.pack("<ihhBBBB", d, v.k_n, v.k_f, 1 if v.blocked else 0, 1 if v.steer else 0,
-                          v.wide_count, v.valley_count)
-        out += struct.pack("<24i", *v.hist) + struct.pack("<24i", *v.smooth) + bytes(v.free)
-        out += struct.pack("<hb", v.near_cm, v.near_sector)   # nearest certain cell (strategy's lean-away)
-        want.append(out)
+        want.append(vfh_reply(v, d))
     return recs, want
+
+
+def vfh_reply(v, d):
+    """The runner's 'V' reply for Vfh ``v`` after a step that returned ``d``."""
+    out = struct.pack("<ihhBBBB", d, v.k_n, v.k_f, 1 if v.blocked else 0, 1 if v.steer else 0,
+                      v.wide_count, v.valley_count)
+    out += struct.pack("<24i", *v.hist) + struct.pack("<24i", *v.smooth) + bytes(v.free)
+    out += struct.pack("<hb", v.near_cm, v.near_sector)   # nearest certain cell (strategy's lean-away)
+    return out
 
 
 @pytest.mark.parametrize("where", RUNNERS)
@@ -175,6 +183,239 @@ def test_crc_bit_exact(built, where):
     got = run(where, [V.rec("C", b) for b in blobs])
     assert [struct.unpack("<H", p)[0] for _op, p in got] == [P.crc16(b) for b in blobs]
     assert struct.unpack("<H", got[0][1])[0] == 0x29B1   # CRC-16/CCITT-FALSE check value
+
+
+def test_isqrt_bit_exact_on_both_runners(built):
+    """trig.isqrt (Newton) and the port's isqrt_u32 (digit by digit): the same floor(sqrt(n))
+    over 0..300, around perfect squares and powers of two, the 32-bit limit and random values."""
+    rng = random.Random(7)
+    ns = list(range(301)) + [0xFFFFFFFF, 0xFFFFFFFE, 0xFFFE0001, 0xFFFE0000, 1 << 31, (1 << 31) - 1]
+    for _ in range(200):
+        k = rng.randrange(2, 65536)
+        ns += [k * k - 1, k * k, k * k + 1]
+    ns += [(1 << b) + o for b in range(2, 32) for o in (-1, 0, 1)]
+    ns += [rng.randrange(1 << 32) for _ in range(300)]
+    chunks = [ns[i:i + 170] for i in range(0, len(ns), 170)]
+    recs = [V.rec("I", struct.pack("<%dI" % len(c), *c)) for c in chunks]
+    for where in RUNNERS:
+        got = [struct.unpack("<%dI" % (len(p) // 4), p) for _op, p in run(where, recs)]
+        for c, g in zip(chunks, got):
+            bad = [(n, r, isqrt(n)) for n, r in zip(c, g) if r != isqrt(n)]
+            assert bad == [], "%s: isqrt differs %s" % (where, bad[:5])
+
+
+# ---- the strategy's velocity brake: bit-exact -----------------------------------------------------
+
+STRATEGY_REPLY = "<4HB8i"
+
+
+def strategy_reply(st, md):
+    return struct.pack(STRATEGY_REPLY, *(list(st.out_us) + [md, st.lean_roll_cdeg, st.lean_pitch_cdeg,
+                                                           st.approach_cm_s, st.allowed_cm_s, st.slow_q8,
+                                                           st.error_cdeg, st.roll_cdeg, st.yaw_stick_cdeg]))
+
+
+def brake_vectors(seed=8, n=600):
+    """VFH steps on grids with a few certain cells (the nearest one at every distance the grid has,
+    from the neighbours inside brake_stop_cm to beyond brake_distance_cm), each followed by a
+    strategy step (hovering or steering, where the lean-away applies) with a ground velocity: toward
+    the nearest cell faster and slower than sqrt(2 a (d - stop)), away from it, in every quadrant
+    (negative components), up to nav.max_speed_m_s, or no valid velocity (the distance rule).
+    Returns records, the expected replies, and per vector what the Python _lean did."""
+    st_s = CFG.strategy
+    v = Vfh(CFG.global_grid, CFG.vfh)
+    st = Strategy(calibrations_from_settings(CFG.rc, 4), st_s)
+    calls = []
+    orig = st._lean
+
+    def spy(vfh, yaw_cdeg):   # records what the lean-away saw (the vectors' coverage)
+        calls.append(vfh.near_cm)
+        orig(vfh, yaw_cdeg)
+    st._lean = spy
+    vmax = int(CFG.nav.max_speed_m_s * 100)
+    size = CFG.global_grid.size
+    c0 = size // 2
+    cmin = CFG.vfh.near_cert_min
+    rng = random.Random(seed)
+    recs, want, cases = [V.rec("v"), V.rec("s")], [b"", b""], []
+    for k in range(n):
+        cert = bytearray(size * size)
+        if k % 25 != 24:     # else an empty grid: no nearest cell
+            for _ in range(rng.randrange(1, 4)):
+                r = c0 + rng.randrange(-6, 7)
+                c = c0 + rng.randrange(-6, 7)
+                if (r, c) != (c0, c0):
+                    cert[r * size + c] = rng.choice((15, 15, 15, cmin, cmin - 1, 10))
+        target = rng.randrange(0, 36000)
+        yaw = rng.randrange(0, 36000)
+        d = v.step(cert, target, yaw)
+        recs.append(V.rec("V", bytes(cert) + struct.pack("<ii", target, yaw)))
+        want.append(vfh_reply(v, d))
+        bearing = v.near_sector * v.sector_cdeg + v.sector_cdeg // 2 if v.near_sector >= 0 else rng.randrange(36000)
+        kind = rng.randrange(7)
+        if kind == 6 and 0 <= v.near_cm < st_s.brake_distance_cm:
+            # exactly at the limit (v == allowed: no lean) or one above it
+            room = v.near_cm - st_s.brake_stop_cm
+            allowed = isqrt(2 * st_s.brake_accel_cm_s2 * room) if room > 0 else 0
+            want_v = allowed + rng.choice((0, 0, 1))
+            cb, sb = cos_q14(bearing), sin_q14(bearing)
+            for sp in range(max(0, want_v - 3), want_v + 4):
+                vn = int(round(sp * cb / 16384.0))
+                ve = int(round(sp * sb / 16384.0))
+                if (vn * cb + ve * sb) >> 14 == want_v:
+                    break
+        elif kind == 0:
+            sp, course = rng.randrange(0, 120), bearing + rng.randrange(-4000, 4000)     # slow, toward it
+        elif kind in (1, 2):
+            sp, course = rng.randrange(100, 700), bearing + rng.randrange(-3000, 3000)  # about the limit
+        elif kind == 3:
+            sp, course = rng.randrange(0, vmax + 1), rng.randrange(36000)               # anywhere, any speed
+        elif kind == 4:
+            sp, course = rng.randrange(50, 600), bearing + 18000 + rng.randrange(-5000, 5000)   # away
+        else:
+            sp, course = rng.choice((vmax, vmax - 1, 0)), bearing
+        if kind != 6 or not (0 <= v.near_cm < st_s.brake_distance_cm):
+            a = math.radians(course / 100.0)
+            vn = int(round(sp * math.cos(a)))
+            ve = int(round(sp * math.sin(a)))
+        valid = rng.random() < 0.8
+        pilot = [rng.randrange(1100, 1900), rng.randrange(1300, 1700), rng.randrange(1200, 1800),
+                 rng.randrange(1300, 1700)]
+        if rng.random() < 0.5 or d == HOVER:
+            direction = HOVER if rng.random() < 0.7 else rng.randrange(36000)
+        else:
+            direction = d
+        st.vn_cm_s, st.ve_cm_s, st.vel_valid = (vn, ve, True) if valid else (0, 0, False)
+        del calls[:]
+        md = st.step(pilot, yaw, v, direction)
+        recs.append(V.rec("S", struct.pack("<4Hiihhb", *(pilot + [yaw, direction, st.vn_cm_s, st.ve_cm_s,
+                                                                   1 if valid else 0]))))
+        want.append(strategy_reply(st, md))
+        cases.append((list(calls), valid, st.vn_cm_s, st.ve_cm_s, st.approach_cm_s, st.allowed_cm_s,
+                      st.lean_roll_cdeg, st.lean_pitch_cdeg))
+    return recs, want, cases
+
+
+@pytest.mark.parametrize("where", RUNNERS)
+def test_strategy_velocity_brake_bit_exact(built, where):
+    s = CFG.strategy
+    assert s.brake_mode == "velocity" and s.brake_distance_cm > 0   # the compiled configuration
+    recs, want, cases = brake_vectors()
+    got = [p for _op, p in run(where, recs)]
+    assert len(got) == len(want)
+    bad = [k for k in range(len(want)) if got[k] != want[k]]
+    assert bad == [], "VFH + strategy differ from shared_algos at records %s" % bad[:10]
+    # coverage: what the Python lean-away did in these vectors
+    seen = set()
+    top = s.brake_max_deg * 100
+    for calls, valid, vn, ve, v, allowed, lr, lp in cases:
+        if not calls or not (0 <= calls[0] < s.brake_distance_cm):
+            continue
+        d = calls[0]
+        lean = lr != 0 or lp != 0
+        if not valid:
+            seen.add("no velocity: distance rule" if lean else "no velocity, no lean")
+            continue
+        if d <= s.brake_stop_cm:
+            seen.add("d <= stop, approaching" if v > 0 and lean else "d <= stop, not approaching")
+        elif v > allowed:
+            seen.add("faster than allowed")
+            if v == allowed + 1:
+                seen.add("1 cm/s above the limit")
+            if (v - allowed) * s.brake_gain_cdeg_per_cm_s >= top:
+                seen.add("lean at brake_max_deg")
+        else:
+            seen.add("slower than allowed")
+            if v == allowed:
+                seen.add("at the limit")
+            assert not lean
+        if vn < 0 and ve < 0 and v > allowed:
+            seen.add("both components negative, braking")
+        if v < 0:
+            seen.add("moving away")
+    expected = {"no velocity: distance rule", "d <= stop, approaching", "d <= stop, not approaching",
+                "faster than allowed", "lean at brake_max_deg", "slower than allowed",
+                "both components negative, braking", "moving away", "at the limit", "1 cm/s above the limit"}
+    assert expected <= seen, expected - seen
+
+
+# ---- the pipeline's GPS velocity (speed + course -> NED cm/s): bit-exact --------------------------
+
+def gps_velocity_frames(seed=9, n=500):
+    """SENSOR frames at 20 Hz with a fix every 4th (5 Hz): speeds from 0 to beyond
+    nav.max_speed_m_s, courses over the whole circle and beyond 35999, fixes without a velocity,
+    repeated fixes, lost fixes and gaps longer than pipeline.gps_timeout_us (the velocity ages out)."""
+    rng = random.Random(seed)
+    enc = P.Encoder()
+    vmax = int(CFG.nav.max_speed_m_s * 100)
+    t = 1000000
+    seq = 0
+    out = []
+    for k in range(n):
+        t += 50000
+        if k % 97 == 96:
+            t += CFG.pipeline.gps_timeout_us + rng.randrange(0, 500000)   # a gap: everything ages out
+        m = P.Message(P.MSG_SENSOR)
+        m.t_us = t & 0xFFFFFFFF
+        m.range_cm = [0] * 11
+        m.sonar_fresh = 0x7FF
+        m.imu_flags = P.IMU_VALID | P.IMU_MAG_VALID | 3
+        m.accel_raw = [0, 0, 16384]
+        m.mag_raw = [0, 200, -300]
+        m.lat_e7 = 249681000 + rng.randrange(-3, 4)
+        m.lon_e7 = 1211944000 + rng.randrange(-3, 4)
+        lost = 150 <= k < 150 + 60          # 3 s without a fix: FLAG_NO_GPS
+        if k % 4 == 0 and not lost:
+            seq = (seq + 1) & 0xFF
+        m.gps_fix = P.GPS_NO_FIX if lost else P.GPS_FIX_3D
+        m.gps_sats = 8
+        m.gps_seq = seq
+        m.gps_vel_valid = 0 if rng.random() < 0.15 else rng.choice((1, 1, 1, 2))
+        m.gps_speed_cm_s = rng.choice((rng.randrange(0, 400), rng.randrange(0, vmax + 1), vmax, vmax + 1,
+                                       rng.randrange(vmax, 65536), 0))
+        m.gps_course_cdeg = rng.choice((rng.randrange(36000), rng.randrange(36000), 0, 9000, 18000, 27000,
+                                        35999, 36000, rng.randrange(36000, 65536)))
+        m.rc_us = [1300, 1508, 1400, 1508, 2000, 0, 0, 0]
+        out.append((enc.encode(m), t & 0xFFFFFFFF))
+    return out
+
+
+@pytest.mark.parametrize("where", RUNNERS)
+def test_pipeline_gps_velocity_bit_exact(built, where):
+    frames = gps_velocity_frames()
+    py = BoardEndpoint(board_kind=P.BOARD_AVR)
+    recs, want = [V.rec("R", bytes([P.BOARD_AVR]))], [b""]
+    states = []
+    for fr, now in frames:
+        recs.append(V.rec("E", struct.pack("<I", now) + fr))
+        want.append(py.feed(fr, now))
+        p = py.pipeline
+        st = p.strategy
+        state = (1 if p.vel_fix_us >= 0 else 0, max(p.vel_fix_us, 0), p.vel_n_cm_s, p.vel_e_cm_s,
+                 1 if st.vel_valid else 0, st.vn_cm_s, st.ve_cm_s)
+        states.append(state)
+        recs.append(V.rec("W"))
+        want.append(struct.pack("<BIhhBhh", *state))
+    got = run(where, recs)
+    assert len(got) == len(want)
+    # the velocity state bit-exact after every frame (the COMMANDs too, but for the AHRS angles,
+    # which test_endpoint_replays_thesis_flight compares within its float32 tolerance)
+    bad = [k for k in range(2, len(want), 2) if got[k][1] != want[k]]
+    assert bad == [], "GPS velocity differs from shared_algos after frames %s: %s vs %s" % (
+        [k // 2 for k in bad[:10]], [struct.unpack("<BIhhBhh", got[k][1]) for k in bad[:3]],
+        [struct.unpack("<BIhhBhh", want[k]) for k in bad[:3]])
+    for k in range(1, len(want), 2):
+        ca = [m.as_dict() for m in P.decode_all(got[k][1])]
+        cb = [m.as_dict() for m in P.decode_all(want[k])]
+        for a in ca + cb:
+            for key in ANGLE_FIELDS:
+                a.pop(key, None)
+        assert ca == cb, "frame %d: replies differ" % (k // 2)
+    # coverage: velocities in every quadrant, taken and aged out
+    assert any(s[4] and s[5] < 0 and s[6] < 0 for s in states)
+    assert any(s[4] and s[5] > 0 and s[6] > 0 for s in states)
+    assert any(s[0] and not s[4] for s in states)          # a velocity that aged out (or no GPS)
+    assert sum(1 for s in states if s[4]) > len(states) // 2
 
 
 # ---- float stages: named tolerances ------------------------------------------------------------

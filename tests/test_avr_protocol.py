@@ -19,6 +19,11 @@ from tools.simavr import sim
 from tools.simavr import vectors as V
 
 
+# versions a board must refuse: the previous one (an old host), the next, and far off
+WRONG_VERSIONS = tuple(v for v in (0, P.PROTOCOL_VERSION - 1, P.PROTOCOL_VERSION + 1, 7, 255)
+                       if v != P.PROTOCOL_VERSION and 0 <= v <= 255)
+
+
 def corpus(seed=11, n=120):
     """Frames a board accepts, each possibly damaged; returns (bytes, expected good PING tokens)."""
     rng = random.Random(seed)
@@ -38,7 +43,7 @@ def corpus(seed=11, n=120):
         elif kind == 3:
             f = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))) + f   # garbage first
         elif kind == 4:
-            f[2] = rng.choice((0, 2, 7, 255))                            # wrong version
+            f[2] = rng.choice(WRONG_VERSIONS)                            # wrong version
         elif kind == 5:
             f = P.frame(rng.choice((0x7F, P.MSG_COMMAND, P.MSG_GRID)), 0, b"\x00" * 4)  # unknown / not accepted
         elif kind == 6:

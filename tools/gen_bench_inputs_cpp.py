@@ -10,8 +10,9 @@ Two inputs, each the full pipeline state before one step plus that step's SENSOR
   holds the most occupied cells (the heaviest map of the flight);
 - worst: the same state with every global cell at cert_max, all 11 sonars fresh and echoing near
   their maximum range (the longest free-cell walks), a new GPS fix, 9-axis AHRS, a 45 deg
-  heading (the largest rotated bounding box) and the vehicle in a fence corner (the box's north
-  and east edges through its position: both lines are moved out to one cell beyond it).
+  heading (the largest rotated bounding box), the fastest GPS velocity the pipeline accepts
+  (nav.max_speed_m_s, course 45 deg) and the vehicle in a fence corner (the box's north and east
+  edges through its position: both lines are moved out to one cell beyond it).
 
 Each input also carries the COMMAND that shared_algos answers for that step, so the benchmark
 checks that the optimised port computed the same thing it was timed on.
@@ -79,6 +80,9 @@ def snapshot(ep, frame, now_us):
     f.append("%dUL" % max(p.last_fix_us, 0))
     f.append("1" if p.last_fix_try_us >= 0 else "0")
     f.append("%dUL" % max(p.last_fix_try_us, 0))
+    f.append("1" if p.vel_fix_us >= 0 else "0")
+    f.append("%dUL" % max(p.vel_fix_us, 0))
+    f.append("%d, %d" % (p.vel_n_cm_s, p.vel_e_cm_s))
     f.append("1" if p.rc_lost_since_us >= 0 else "0")
     f.append("%dUL" % max(p.rc_lost_since_us, 0))
     f.append("%d" % p.last_good_throttle_us)
@@ -160,6 +164,10 @@ def typical_and_worst(world="thesis"):
     m.gps_seq = (p.last_gps_seq + 1) & 0xFF
     m.lat_e7 = p.nav._last_lat_e7 + 20
     m.lon_e7 = p.nav._last_lon_e7 + 20
+    # with the fix, the fastest GPS velocity the pipeline takes (the velocity brake's path)
+    m.gps_vel_valid = 1
+    m.gps_speed_cm_s = p.max_speed_cm_s
+    m.gps_course_cdeg = 4500
     # the vehicle in the fence's north-east corner (margin 0): both lines within a cell of it
     p.fence.set(1, p.x_cm - 5000, p.x_cm, p.y_cm - 5000, p.y_cm, 0)
     wframe = P.frame(P.MSG_SENSOR, 0, P.pack_payload(m))

@@ -26,6 +26,9 @@ struct BenchInput {
     uint32_t last_fix_us;
     uint8_t has_fix_try;
     uint32_t last_fix_try_us;
+    uint8_t has_vel_fix;
+    uint32_t vel_fix_us;
+    int16_t vel_n_cm_s, vel_e_cm_s;
     uint8_t rc_lost;
     uint32_t rc_lost_since_us;
     uint16_t last_good_throttle_us;

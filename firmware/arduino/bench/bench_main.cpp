@@ -88,6 +88,10 @@ static void load(const BenchInput *src)
     p.last_fix_us = in.last_fix_us;
     p.has_fix_try = in.has_fix_try;
     p.last_fix_try_us = in.last_fix_try_us;
+    p.has_vel_fix = in.has_vel_fix;
+    p.vel_fix_us = in.vel_fix_us;
+    p.vel_n_cm_s = in.vel_n_cm_s;
+    p.vel_e_cm_s = in.vel_e_cm_s;
     p.rc_lost = in.rc_lost;
     p.rc_lost_since_us = in.rc_lost_since_us;
     p.last_good_throttle_us = in.last_good_throttle_us;

@@ -72,6 +72,9 @@ void Pipeline::reset()
     last_fix_us = 0;
     has_fix_try = false;
     last_fix_try_us = 0;
+    has_vel_fix = false;
+    vel_fix_us = 0;
+    vel_n_cm_s = vel_e_cm_s = 0;
     rc_lost = false;
     rc_lost_since_us = 0;
     last_good_throttle_us = cals[0].min_us;
@@ -145,10 +148,22 @@ uint16_t Pipeline::position(const SensorMsg &m, uint32_t now_us, float dt_step_s
             last_fix_us = now_us;
             has_fix_time = true;
             tracker.correct(nav.x_m, nav.y_m, dt_fix);
+            gps_velocity(m, now_us);
         }
     }
     if (!has_fix_time || now_us - last_fix_us > (uint32_t)params::PIPELINE_GPS_TIMEOUT_US)
         fl |= FLAG_NO_GPS;
+    // the receiver's velocity (NEO-6M: Doppler, 0.1 m/s) for the velocity brake, while the fix it
+    // came with is current
+    Strategy &st = strategy;
+    st.vel_valid = has_vel_fix && !(fl & FLAG_NO_GPS) && now_us - vel_fix_us <= (uint32_t)params::PIPELINE_GPS_TIMEOUT_US;
+    if (st.vel_valid) {
+        st.vn_cm_s = vel_n_cm_s;
+        st.ve_cm_s = vel_e_cm_s;
+    } else {
+        st.vn_cm_s = 0;
+        st.ve_cm_s = 0;
+    }
     if (fl & FLAG_NO_GPS) {
         tracker.vx_m_s = 0.0f;   // map hold: no prediction on a stale velocity
         tracker.vy_m_s = 0.0f;
@@ -158,6 +173,25 @@ uint16_t Pipeline::position(const SensorMsg &m, uint32_t now_us, float dt_step_s
         y_cm = (int32_t)floorf(tracker.y_m * 100.0f + 0.5f);
     }
     return fl;
+}
+
+// Speed and course of an accepted fix -> NED velocity in cm/s (Q14 sine table, floor shifts: '>>'
+// of a negative int32 sign-extends in GCC, as Python's >>). A fix without a velocity, a course
+// outside 0..35999 or a speed above nav.max_speed_m_s leaves the last one to age out.
+static_assert(params::PIPELINE_MAX_SPEED_CM_S <= 32767, "sp * 16384 must fit int32; the components int16");
+
+void Pipeline::gps_velocity(const SensorMsg &m, uint32_t now_us)
+{
+    if (!m.gps_vel_valid)
+        return;
+    const uint16_t sp = m.gps_speed_cm_s;
+    const uint16_t c = m.gps_course_cdeg;
+    if (sp > params::PIPELINE_MAX_SPEED_CM_S || c >= 36000)
+        return;
+    vel_n_cm_s = (int16_t)(((int32_t)sp * cos_q14(c)) >> 14);
+    vel_e_cm_s = (int16_t)(((int32_t)sp * sin_q14(c)) >> 14);
+    has_vel_fix = true;
+    vel_fix_us = now_us;
 }
 
 uint16_t Pipeline::sonars(const SensorMsg &m, uint32_t now_us)

@@ -57,6 +57,9 @@ struct Pipeline {
     uint32_t last_fix_us;
     bool has_fix_try;
     uint32_t last_fix_try_us;
+    bool has_vel_fix;              // Python vel_fix_us >= 0
+    uint32_t vel_fix_us;           // the accepted fix the GPS velocity came with
+    int16_t vel_n_cm_s, vel_e_cm_s;   // |v| <= PIPELINE_MAX_SPEED_CM_S
     uint16_t pilot_raw_us[4];      // raw sticks (the strategy judges plausibility)
     bool rc_lost;
     uint32_t rc_lost_since_us;
@@ -83,6 +86,7 @@ struct Pipeline {
   private:
     uint16_t attitude(const proto::SensorMsg &m, float dt_s);
     uint16_t position(const proto::SensorMsg &m, uint32_t now_us, float dt_s);
+    void gps_velocity(const proto::SensorMsg &m, uint32_t now_us);
     uint16_t sonars(const proto::SensorMsg &m, uint32_t now_us);
     uint16_t rc(const proto::SensorMsg &m, uint32_t now_us);
 };

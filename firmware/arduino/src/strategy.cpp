@@ -48,6 +48,9 @@ void Strategy::init(const RcCalibration *c)
     error_cdeg = roll_cdeg = yaw_stick_cdeg = 0;
     lean_roll_cdeg = lean_pitch_cdeg = 0;
     slow_q8 = 256;
+    vn_cm_s = ve_cm_s = 0;
+    vel_valid = false;
+    approach_cm_s = allowed_cm_s = 0;
 }
 
 bool Strategy::plausible(uint16_t pwm_us, uint8_t k) const
@@ -84,20 +87,47 @@ int32_t Strategy::slow(const Vfh &vfh, int32_t cos_e_q14) const
     return (f * (cos_e_q14 >> 6)) >> 8;
 }
 
-// ArduPilot-style lean away from the nearest certain cell: fraction = 1 - d / brake distance;
-// roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) * fraction * max.
+// ArduPilot-style lean away from the nearest certain cell. Distance rule: fraction = 1 - d / brake
+// distance; roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) * fraction * max.
+// Velocity rule (brake_mode velocity, with a valid GPS velocity): lean = (v - allowed) * gain up to
+// max, v = the approach speed toward the cell's sector centre, allowed = isqrt(2 a (d - stop)); no
+// lean while v <= allowed.
+static_assert(params::PIPELINE_MAX_SPEED_CM_S <= 32767, "GPS velocity components are 16-bit");
+// v: |vn cos + ve sin| <= 2 * 32767 * 16384 < 2^31; (v - allowed) * gain <= 65534 * gain
+static_assert(params::STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S <= 32767, "velocity brake lean overflows int32");
+// 2 a (d - stop) with d < brake distance
+static_assert((int64_t)2 * params::STRATEGY_BRAKE_ACCEL_CM_S2 * params::STRATEGY_BRAKE_DISTANCE_CM <= 0x7FFFFFFFL,
+              "velocity brake allowed-speed argument overflows int32");
+
 void Strategy::lean(const Vfh &vfh, int32_t yaw_cdeg)
 {
     const int32_t dist = params::STRATEGY_BRAKE_DISTANCE_CM;
     const int32_t d = vfh.near_cm;
     if (!dist || !params::STRATEGY_BRAKE_MAX_DEG || d < 0 || d >= dist)
         return;
-    // max_deg * 100 * (dist - d) <= 9000 * 1000 fits 24 bits: a cheaper division
-    const uint16_t divisor = (uint16_t)(dist ? dist : 1);   // dist > 0 here; keeps a 0 setting from a warning
-    const int32_t ln = (int32_t)((rc_u24)(uint16_t)(params::STRATEGY_BRAKE_MAX_DEG * 100) * (uint16_t)(dist - d) /
-                                 divisor);
     const int32_t width = tables::VFH_SECTOR_CDEG;
-    const int32_t rel = vfh.near_sector * width + width / 2 - yaw_cdeg;
+    const int32_t bearing = vfh.near_sector * width + width / 2;
+    int32_t ln;
+    if (params::STRATEGY_BRAKE_MODE == params::STRATEGY_BRAKE_MODE_VELOCITY && vel_valid) {
+        // approach speed toward the cell (Q14 unit vector) against sqrt(2 a (d - stop)); '>>' on a
+        // negative int32 is arithmetic in GCC (sign-extending: floor, as Python's >>)
+        const int32_t v = ((int32_t)vn_cm_s * cos_q14(bearing) + (int32_t)ve_cm_s * sin_q14(bearing)) >> 14;
+        const int32_t room = d - params::STRATEGY_BRAKE_STOP_CM;
+        const int32_t allowed = room > 0 ? (int32_t)isqrt_u32((uint32_t)(2 * params::STRATEGY_BRAKE_ACCEL_CM_S2 * room)) : 0;
+        approach_cm_s = v;
+        allowed_cm_s = allowed;
+        if (v <= allowed)
+            return;
+        ln = (v - allowed) * params::STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S;
+        const int32_t top = params::STRATEGY_BRAKE_MAX_DEG * 100;
+        if (ln > top)
+            ln = top;
+    } else {
+        // max_deg * 100 * (dist - d) <= 9000 * 1000 fits 24 bits: a cheaper division
+        const uint16_t divisor = (uint16_t)(dist ? dist : 1);   // dist > 0 here; keeps a 0 setting from a warning
+        ln = (int32_t)((rc_u24)(uint16_t)(params::STRATEGY_BRAKE_MAX_DEG * 100) * (uint16_t)(dist - d) / divisor);
+    }
+    const int32_t rel = bearing - yaw_cdeg;
     lean_roll_cdeg = -mul_q(ln, sin_q14(rel), 14);
     lean_pitch_cdeg = -mul_q(ln, cos_q14(rel), 14);
 }

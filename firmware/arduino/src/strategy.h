@@ -13,6 +13,11 @@ struct Strategy {
     int32_t error_cdeg, roll_cdeg, yaw_stick_cdeg;
     int32_t lean_roll_cdeg, lean_pitch_cdeg;   // lean away from the nearest certain cell
     int32_t slow_q8;                           // forward-stick factor, Q8 (256 = full)
+    // ground velocity (NED, cm/s) for the velocity brake; the pipeline sets them every step.
+    // |v| <= PIPELINE_MAX_SPEED_CM_S <= 20000 (nav.max_speed_m_s <= 200): 16 bits
+    int16_t vn_cm_s, ve_cm_s;
+    bool vel_valid;
+    int32_t approach_cm_s, allowed_cm_s;       // the velocity brake's last comparison
 
     void init(const RcCalibration *c);
     uint8_t step(const uint16_t *pilot_us, int32_t yaw_cdeg, const Vfh &vfh, int32_t direction_cdeg);

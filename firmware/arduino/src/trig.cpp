@@ -37,15 +37,22 @@ int32_t angle_diff_cdeg(int32_t a_cdeg, int32_t b_cdeg)
     return d > 18000 ? FULL_TURN_CDEG - d : d;
 }
 
+// floor(sqrt(n)), the same integer as shared_algos.trig.isqrt (Newton's method there; here digit by
+// digit: shifts, compares and subtractions, no 32-bit division)
 uint32_t isqrt_u32(uint32_t n)
 {
-    if (n < 2)
-        return n;
-    uint32_t x = n;
-    uint32_t y = (x + 1) / 2;
-    while (y < x) {
-        x = y;
-        y = (x + n / x) / 2;
+    uint32_t res = 0;
+    uint32_t bit = 1UL << 30;
+    while (bit > n)
+        bit >>= 2;
+    while (bit) {
+        if (n >= res + bit) {
+            n -= res + bit;
+            res = (res >> 1) + bit;
+        } else {
+            res >>= 1;
+        }
+        bit >>= 2;
     }
-    return x;
+    return res;
 }

@@ -26,6 +26,14 @@
 //       q0 q1 q2 q3 roll pitch yaw (f32)
 //   'p' cascade PID init: axis u8 -> (empty)
 //   'P' cascade PID update: angle_sp, angle, rate, dt_s (f32) -> output, rate_setpoint (f32), flags u8
+//   's' strategy init (the pipeline's RC calibrations) -> (empty)
+//   'S' strategy step on the runner's Vfh (its state after the last 'V'): pilot_us u16[4],
+//       yaw_cdeg i32, direction_cdeg i32, vn_cm_s i16, ve_cm_s i16, vel_valid u8 -> out_us u16[4],
+//       mode u8, lean_roll, lean_pitch, approach_cm_s, allowed_cm_s, slow_q8, error, roll,
+//       yaw_stick (i32)
+//   'I' isqrt: n u32[k] -> floor(sqrt(n)) u32[k]
+//   'W' the endpoint pipeline's GPS velocity: -> has_vel_fix u8, vel_fix_us u32, vel_n_cm_s i16,
+//       vel_e_cm_s i16, strategy vel_valid u8, vn_cm_s i16, ve_cm_s i16
 //   'Q' quit (the AVR run ends with the exit marker)
 #include <stdint.h>
 #include <string.h>
@@ -37,6 +45,8 @@
 #include "endpoint.h"
 #include "ahrs.h"
 #include "pid.h"
+#include "strategy.h"
+#include "trig.h"
 
 #if defined(__AVR__)
 #include <avr/io.h>
@@ -94,6 +104,7 @@ static Fence fence;
 static BoardEndpoint endpoint;
 static Ahrs ahrs;
 static CascadePid pid;
+static Strategy strategy;
 
 // replies: endpoint bytes are collected first (their length leads the record)
 static uint8_t reply[720];
@@ -106,6 +117,7 @@ static void reply_put(uint8_t b, void *ctx)
 }
 static void put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
 static void put_u32(uint8_t *p, uint32_t v) { put_u16(p, (uint16_t)v); put_u16(p + 2, (uint16_t)(v >> 16)); }
+static uint16_t get_u16(const uint8_t *p) { return proto::rd_u16(p); }
 static uint32_t get_u32(const uint8_t *p) { return proto::rd_u32(p); }
 static float get_f32(const uint8_t *p)
 {
@@ -139,6 +151,7 @@ int main()
     fence.init();
     ahrs.reset();
     pid.init(0);
+    strategy.init(endpoint.pipeline.cals);
     for (;;) {
         const uint8_t op = get_byte();
         uint16_t n = get_byte();
@@ -288,6 +301,46 @@ int main()
             put_f32(reply + 4, pid.rate_setpoint);
             reply[8] = pid.flags;
             reply_len = 9;
+            break;
+        }
+        case 's':
+            strategy.init(endpoint.pipeline.cals);
+            break;
+        case 'S': {
+            uint16_t pilot[4];
+            for (uint8_t k = 0; k < 4; k++)
+                pilot[k] = get_u16(in_buf + 2 * k);
+            strategy.vn_cm_s = (int16_t)get_u16(in_buf + 16);
+            strategy.ve_cm_s = (int16_t)get_u16(in_buf + 18);
+            strategy.vel_valid = in_buf[20] != 0;
+            const uint8_t md = strategy.step(pilot, (int32_t)get_u32(in_buf + 8), vfh, (int32_t)get_u32(in_buf + 12));
+            uint8_t *p = reply;
+            for (uint8_t k = 0; k < 4; k++, p += 2)
+                put_u16(p, strategy.out_us[k]);
+            *p++ = md;
+            const int32_t v[8] = { strategy.lean_roll_cdeg, strategy.lean_pitch_cdeg, strategy.approach_cm_s,
+                                   strategy.allowed_cm_s, strategy.slow_q8, strategy.error_cdeg,
+                                   strategy.roll_cdeg, strategy.yaw_stick_cdeg };
+            for (uint8_t i = 0; i < 8; i++, p += 4)
+                put_u32(p, (uint32_t)v[i]);
+            reply_len = (uint16_t)(p - reply);
+            break;
+        }
+        case 'I':
+            for (uint16_t i = 0; i + 4u <= n && i + 4u <= (uint16_t)sizeof(reply); i += 4)
+                put_u32(reply + i, isqrt_u32(get_u32(in_buf + i)));
+            reply_len = n & ~3u;
+            break;
+        case 'W': {
+            const Pipeline &pl = endpoint.pipeline;
+            reply[0] = pl.has_vel_fix ? 1 : 0;
+            put_u32(reply + 1, pl.vel_fix_us);
+            put_u16(reply + 5, (uint16_t)pl.vel_n_cm_s);
+            put_u16(reply + 7, (uint16_t)pl.vel_e_cm_s);
+            reply[9] = pl.strategy.vel_valid ? 1 : 0;
+            put_u16(reply + 10, (uint16_t)pl.strategy.vn_cm_s);
+            put_u16(reply + 12, (uint16_t)pl.strategy.ve_cm_s);
+            reply_len = 14;
             break;
         }
         case 'Q':
