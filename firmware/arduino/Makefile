@@ -36,7 +36,7 @@ SIZE := avr-size
 HOSTCXX ?= g++
 
 MCU_FLAGS := -mmcu=atmega2560 -DF_CPU=16000000L -DARDUINO=10813 -DARDUINO_AVR_MEGA2560 -DARDUINO_ARCH_AVR
-# a whole SENSOR frame (84 bytes) fits the UART receive ring while a step runs
+# a whole SENSOR frame (89 bytes since protocol v2) fits the UART receive ring while a step runs
 MCU_FLAGS += -DSERIAL_RX_BUFFER_SIZE=128
 INC := -I$(CORE_DIR) -I$(VARIANT_DIR) -I$(WIRE_DIR) -I$(WIRE_DIR)/utility -I$(HERE)src
 COMMON := $(MCU_FLAGS) -Os -g -ffunction-sections -fdata-sections -MMD -MP $(INC)

@@ -1,5 +1,5 @@
 // FLIGHT drivers for the Arduino Mega 2560 (board_pins.h): HC-SR04 ring fired by groups with
-// interrupt-timed echoes, MB1240 pulse width, MPU-9250 + AK8963 over Wire, NEO-6M NMEA on Serial1,
+// interrupt-timed echoes, MB1240 pulse width, MPU-9250 + AK8963 over Wire, NEO-6M NMEA (GGA + RMC) on Serial1,
 // PPM on INT4, Servo.writeMicroseconds out. Nothing blocks for an echo: the pin-change interrupts
 // stamp the edges and the main loop only reads finished widths.
 #if defined(ARDUINO) && defined(AVOID_MODE_FLIGHT)
@@ -9,6 +9,7 @@
 #include "board_pins.h"
 #include "ppm.h"
 #include "servo_out.h"
+#include "nmea.h"
 #include "tables_gen.h"
 
 using namespace proto;
@@ -184,93 +185,13 @@ static uint8_t imu_read(SensorMsg &m)
     return flags;
 }
 
-// ---- NEO-6M (NMEA GGA) -----------------------------------------------------------------------
-static char nmea[96];
-static uint8_t nmea_len;
-static int32_t gps_lat_e7, gps_lon_e7;
-static uint8_t gps_fix, gps_sats, gps_seq;
-
-static int32_t parse_coord_e7(const char *s, uint8_t deg_digits, char hemi)
-{
-    // ddmm.mmmmm (lat) / dddmm.mmmmm (lon) -> 1e-7 deg, integers only
-    int32_t deg = 0;
-    for (uint8_t i = 0; i < deg_digits; i++) {
-        if (s[i] < '0' || s[i] > '9')
-            return 0;
-        deg = deg * 10 + (s[i] - '0');
-    }
-    s += deg_digits;
-    int32_t min_e5 = 0;
-    uint8_t decimals = 0;
-    bool dot = false;
-    for (; *s && *s != ','; s++) {
-        if (*s == '.') {
-            dot = true;
-        } else if (*s >= '0' && *s <= '9') {
-            if (dot && decimals == 5)
-                continue;
-            min_e5 = min_e5 * 10 + (*s - '0');
-            if (dot)
-                decimals++;
-        }
-    }
-    while (decimals++ < 5)
-        min_e5 *= 10;
-    const int32_t v = deg * 10000000L + (min_e5 * 10) / 6;   // minutes * 1e7 / 60
-    return (hemi == 'S' || hemi == 'W') ? -v : v;
-}
-
-static const char *field(const char *s, uint8_t n)
-{
-    while (n && *s) {
-        if (*s++ == ',')
-            n--;
-    }
-    return s;
-}
-
-static void nmea_line()
-{
-    // checksum: XOR of the characters between '$' and '*'
-    const char *star = strchr(nmea, '*');
-    if (nmea[0] != '$' || !star)
-        return;
-    uint8_t x = 0;
-    for (const char *p = nmea + 1; p < star; p++)
-        x ^= (uint8_t)*p;
-    if ((uint8_t)strtoul(star + 1, nullptr, 16) != x)
-        return;
-    if (strncmp(nmea + 3, "GGA,", 4) != 0)
-        return;
-    const char *q = field(nmea, 6);
-    const uint8_t quality = (uint8_t)atoi(q);
-    gps_sats = (uint8_t)atoi(field(nmea, 7));
-    if (quality == 0) {
-        gps_fix = GPS_NO_FIX;
-        return;
-    }
-    gps_lat_e7 = parse_coord_e7(field(nmea, 2), 2, *field(nmea, 3));
-    gps_lon_e7 = parse_coord_e7(field(nmea, 4), 3, *field(nmea, 5));
-    gps_fix = GPS_FIX_3D;
-    gps_seq++;
-}
+// ---- NEO-6M (NMEA GGA + RMC: nmea.h) --------------------------------------------------------
+static Nmea gps;
 
 static void gps_poll()
 {
-    while (Serial1.available() > 0) {
-        const char c = (char)Serial1.read();
-        if (c == '$')
-            nmea_len = 0;
-        if (c == '\r' || c == '\n') {
-            if (nmea_len) {
-                nmea[nmea_len] = 0;
-                nmea_line();
-            }
-            nmea_len = 0;
-        } else if (nmea_len < sizeof(nmea) - 1) {
-            nmea[nmea_len++] = c;
-        }
-    }
+    while (Serial1.available() > 0)
+        gps.feed((char)Serial1.read());
 }
 
 // ---- outputs -------------------------------------------------------------------------------
@@ -294,6 +215,7 @@ void flight_begin()
     ppm.reset();
     pinMode(pins::PPM_IN, INPUT);
     attachInterrupt(digitalPinToInterrupt(pins::PPM_IN), ppm_edge, RISING);
+    gps.reset();
     Serial1.begin(pins::GPS_BAUD);
     imu_begin();
     for (uint8_t k = 0; k < 4; k++) {
@@ -329,11 +251,15 @@ void flight_sample(SensorMsg &m, uint32_t now_us)
     for (uint8_t i = 0; i < 3; i++)
         m.gyro_raw[i] = m.accel_raw[i] = m.mag_raw[i] = 0;
     m.imu_flags = imu_read(m);
-    m.lat_e7 = gps_lat_e7;
-    m.lon_e7 = gps_lon_e7;
-    m.gps_fix = gps_fix;
-    m.gps_sats = gps_sats;
-    m.gps_seq = gps_seq;
+    m.lat_e7 = gps.lat_e7;
+    m.lon_e7 = gps.lon_e7;
+    m.gps_fix = gps.fix;
+    m.gps_sats = gps.sats;
+    m.gps_seq = gps.seq;
+    // the receiver's speed and course over ground (RMC), only while its latest RMC is valid ('A')
+    m.gps_vel_valid = gps.rmc_valid ? 1 : 0;
+    m.gps_speed_cm_s = gps.rmc_valid ? gps.speed_cm_s : 0;
+    m.gps_course_cdeg = gps.rmc_valid ? gps.course_cdeg : 0;
     uint16_t ch[PpmDecoder::MAX_CH];
     const bool lost = ppm.poll(now_us);
     const uint8_t n = ppm.copy_channels(ch);

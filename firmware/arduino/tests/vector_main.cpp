@@ -34,6 +34,9 @@
 //   'I' isqrt: n u32[k] -> floor(sqrt(n)) u32[k]
 //   'W' the endpoint pipeline's GPS velocity: -> has_vel_fix u8, vel_fix_us u32, vel_n_cm_s i16,
 //       vel_e_cm_s i16, strategy vel_valid u8, vn_cm_s i16, ve_cm_s i16
+//   'n' NMEA parser reset -> (empty)
+//   'N' NMEA bytes in -> fix u8, sats u8, seq u8, lat_e7 i32, lon_e7 i32, rmc_valid u8,
+//       speed_cm_s u16, course_cdeg u16
 //   'Q' quit (the AVR run ends with the exit marker)
 #include <stdint.h>
 #include <string.h>
@@ -47,6 +50,7 @@
 #include "pid.h"
 #include "strategy.h"
 #include "trig.h"
+#include "nmea.h"
 
 #if defined(__AVR__)
 #include <avr/io.h>
@@ -105,6 +109,7 @@ static BoardEndpoint endpoint;
 static Ahrs ahrs;
 static CascadePid pid;
 static Strategy strategy;
+static Nmea nmea;
 
 // replies: endpoint bytes are collected first (their length leads the record)
 static uint8_t reply[720];
@@ -152,6 +157,7 @@ int main()
     ahrs.reset();
     pid.init(0);
     strategy.init(endpoint.pipeline.cals);
+    nmea.reset();
     for (;;) {
         const uint8_t op = get_byte();
         uint16_t n = get_byte();
@@ -343,6 +349,22 @@ int main()
             reply_len = 14;
             break;
         }
+        case 'n':
+            nmea.reset();
+            break;
+        case 'N':
+            for (uint16_t i = 0; i < n && i < (uint16_t)sizeof(in_buf); i++)
+                nmea.feed((char)in_buf[i]);
+            reply[0] = nmea.fix;
+            reply[1] = nmea.sats;
+            reply[2] = nmea.seq;
+            put_u32(reply + 3, (uint32_t)nmea.lat_e7);
+            put_u32(reply + 7, (uint32_t)nmea.lon_e7);
+            reply[11] = nmea.rmc_valid ? 1 : 0;
+            put_u16(reply + 12, nmea.speed_cm_s);
+            put_u16(reply + 14, nmea.course_cdeg);
+            reply_len = 16;
+            break;
         case 'Q':
             send(op);
             finish();
