@@ -104,9 +104,10 @@ $(eval $(call VARIANT,bench,-DAVOID_BENCH=1 -I$(BUILD)/gen -I$(HERE)bench,$(HERE
 $(eval $(call VARIANT,bench_profile,-DAVOID_BENCH=1 -DAVOID_PROFILE_MARKS=1 -I$(BUILD)/gen -I$(HERE)bench,$(HERE)bench/bench_main.cpp))
 $(eval $(call VARIANT,bench_literal,-DAVOID_BENCH=1 -DAVOID_LITERAL=1 -I$(BUILD)/gen -I$(HERE)bench,$(HERE)bench/bench_main.cpp))
 
-# the bench inputs are generated from shared_algos at build time (typical flight + worst case)
+# the bench inputs are generated from shared_algos at build time (typical flight + worst case);
+# the typical one is a closed-loop flight recorded through the host (host/target_avr.py avr-record)
 PY ?= $(ROOT)/.venv/bin/python
-$(BUILD)/gen/bench_inputs_gen.h: $(ROOT)/tools/gen_bench_inputs_cpp.py $(wildcard $(ROOT)/shared_algos/*.py)
+$(BUILD)/gen/bench_inputs_gen.h: $(ROOT)/tools/gen_bench_inputs_cpp.py $(wildcard $(ROOT)/shared_algos/*.py) $(wildcard $(ROOT)/host/*.py)
 	@mkdir -p $(dir $@)
 	cd $(ROOT) && $(PY) tools/gen_bench_inputs_cpp.py $@
 $(BUILD)/bench/bench/bench_main.o $(BUILD)/bench_literal/bench/bench_main.o $(BUILD)/bench_profile/bench/bench_main.o: $(BUILD)/gen/bench_inputs_gen.h
