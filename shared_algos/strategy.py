@@ -63,7 +63,7 @@ PARAMS = (
     param("brake_mode", "", "distance", ("distance", "velocity"), None, "ArduPilot AC_Avoid / project", None,
           "Lean-away rule: 'distance' = lean grows as the nearest certain cell comes nearer; "
           "'velocity' = lean only while the velocity toward it exceeds sqrt(2 a (d - stop)) "
-          "(needs nav.inertial_tau_ms; without a velocity estimate the distance rule is used)."),
+          "(the GPS velocity of SENSOR; without a fresh one the distance rule is used)."),
     param("brake_accel_cm_s2", "cm/s^2", 150, 10, 1000, "project (ArduPilot AVOID_ACCEL_MAX)", None,
           "Velocity brake: the deceleration the allowed approach speed assumes."),
     param("brake_stop_cm", "cm", 90, 0, 500, "project", None,
