@@ -107,14 +107,15 @@ def plot_run(header, steps, end, png_path):
     start = world["start"]
     if grid:
         n = grid["size"]
+        cell = grid.get("cell_m", GRID_CELL_M)   # logs before protocol v2 had no cell size
         cert = np.array(grid["cert"], dtype=float).reshape(n, n)   # [row = north, col = east]
-        x0 = start["x_m"] + grid["origin_n"] * GRID_CELL_M
-        y0 = start["y_m"] + grid["origin_e"] * GRID_CELL_M
+        x0 = start["x_m"] + grid["origin_n"] * cell
+        y0 = start["y_m"] + grid["origin_e"] * cell
         masked = np.ma.masked_where(cert <= 0, cert)
         ax.imshow(masked, origin="lower", cmap="Reds", alpha=0.55, vmin=0, vmax=15,
-                  extent=(y0, y0 + n * GRID_CELL_M, x0, x0 + n * GRID_CELL_M), zorder=1)
+                  extent=(y0, y0 + n * cell, x0, x0 + n * cell), zorder=1)
         ax.add_patch(__import__("matplotlib.patches", fromlist=["Rectangle"]).Rectangle(
-            (y0, x0), n * GRID_CELL_M, n * GRID_CELL_M, fill=False, ec="red", ls="--", lw=0.8))
+            (y0, x0), n * cell, n * cell, fill=False, ec="red", ls="--", lw=0.8))
     _world_patches(ax, world)
     hits = sonar_hits(header, steps)
     if len(hits):

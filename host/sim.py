@@ -93,7 +93,7 @@ def _sensor_message():
 def grid_to_dict(g):
     if g is None:
         return None
-    return {"origin_n": g.origin_n, "origin_e": g.origin_e, "size": g.size,
+    return {"origin_n": g.origin_n, "origin_e": g.origin_e, "size": g.size, "cell_m": g.cell_cm / 100.0,
             "cert": P.unpack_grid_nibbles(g.cert_nibbles, g.size)}
 
 

@@ -173,7 +173,7 @@ class BoardEndpoint:
         g = self.pipeline.grid
         P.pack_grid_nibbles(g.cert, g.size, self._grid_nibbles)
         return P.Message(P.MSG_GRID, origin_n=_i16(g.origin_n), origin_e=_i16(g.origin_e),
-                         size=g.size, cert_nibbles=list(self._grid_nibbles))
+                         size=g.size, cell_cm=g.cell_cm, cert_nibbles=list(self._grid_nibbles))
 
     def fence_message(self):
         f = self.pipeline.fence

@@ -116,7 +116,7 @@ BOARD_MICROPYTHON = const(2)
 BOARD_AVR = const(3)
 BOARD_AVR_LITERAL = const(4)
 
-GRID_SIZE_MAX = const(24)
+GRID_SIZE_MAX = const(48)
 SONARS = const(11)
 RC_CHANNELS = const(8)
 OUT_CHANNELS = const(4)
@@ -193,6 +193,7 @@ GRID_FIELDS = (
     ("origin_n", "h", 1, "world cell index (north) of grid row 0"),
     ("origin_e", "h", 1, "world cell index (east) of grid col 0"),
     ("size", "B", 1, "cells per side"),
+    ("cell_cm", "H", 1, "cell side, cm"),
     ("cert_nibbles", "B", GRID_SIZE_MAX * GRID_SIZE_MAX // 2,
      "certainty, 4 bits per cell, row-major, low nibble first (values above 15 saturate)"),
 )

@@ -140,6 +140,7 @@ class Strategy:
         self.vel_valid = False
         self.approach_cm_s = 0
         self.allowed_cm_s = 0
+        self.brake_sector = -1
 
     def _plausible(self, pwm_us, k):
         if isinstance(pwm_us, bool) or not isinstance(pwm_us, int):
@@ -275,9 +276,14 @@ class Strategy:
         return (f * (cos_e_q14 >> 6)) >> 8
 
     def _lean(self, vfh, yaw_cdeg):
-        """ArduPilot-style lean away from the nearest certain cell: fraction = 1 - d / brake
-        distance; roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) * fraction * max."""
+        """ArduPilot-style lean away. 'distance': from the nearest certain cell, fraction = 1 - d /
+        brake distance; roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) *
+        fraction * max. 'velocity' (with a fresh velocity): from the proximity sector whose
+        approach speed most exceeds sqrt(2 a (d - stop)), lean = gain x excess (<= max)."""
         s = self.settings
+        self.brake_sector = -1
+        self.approach_cm_s = 0
+        self.allowed_cm_s = 0
         dist = s.brake_distance_cm
         d = vfh.near_cm
         if not dist or not s.brake_max_deg or d < 0 or d >= dist:
@@ -285,15 +291,29 @@ class Strategy:
         width = vfh.sector_cdeg
         bearing = vfh.near_sector * width + width // 2
         if s.brake_mode == "velocity" and self.vel_valid:
-            # approach speed toward the cell (Q14 unit vector) against sqrt(2 a (d - stop))
-            v = (self.vn_cm_s * cos_q14(bearing) + self.ve_cm_s * sin_q14(bearing)) >> 14
-            room = d - s.brake_stop_cm
-            allowed = isqrt(2 * s.brake_accel_cm_s2 * room) if room > 0 else 0
-            self.approach_cm_s = v
-            self.allowed_cm_s = allowed
-            if v <= allowed:
+            # per proximity sector (the nearest certain cell of each VFH sector, at the sector's
+            # centre bearing): approach speed v toward it against sqrt(2 a (d - stop)); lean away
+            # from the sector with the largest excess, by gain x excess
+            snc = vfh.sector_near_cm
+            best = 0
+            bearing = -1
+            for k in range(vfh.sectors):
+                dk = snc[k]
+                if dk < 0 or dk >= dist:
+                    continue
+                b = k * width + width // 2
+                v = (self.vn_cm_s * cos_q14(b) + self.ve_cm_s * sin_q14(b)) >> 14
+                room = dk - s.brake_stop_cm
+                allowed = isqrt(2 * s.brake_accel_cm_s2 * room) if room > 0 else 0
+                if v - allowed > best:
+                    best = v - allowed
+                    bearing = b
+                    self.approach_cm_s = v
+                    self.allowed_cm_s = allowed
+            self.brake_sector = bearing // width if bearing >= 0 else -1
+            if bearing < 0:
                 return
-            lean = (v - allowed) * s.brake_gain_cdeg_per_cm_s
+            lean = best * s.brake_gain_cdeg_per_cm_s
             top = s.brake_max_deg * 100
             if lean > top:
                 lean = top

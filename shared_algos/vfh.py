@@ -163,7 +163,7 @@ class Vfh:
     """VFH over a size x size vehicle-centred grid. ``step(cert, target_cdeg, heading_cdeg)`` ->
     direction_cdeg (0..35999) or HOVER. After a step: hist, smooth (array 'i'), free (bytearray),
     threshold, threshold_low, k_target, k_fd, k_n, k_f, blocked, steer, valley_start, valley_len,
-    valley_count, wide_count, direction_cdeg."""
+    valley_count, wide_count, direction_cdeg, near_cm, near_sector, sector_near_cm."""
 
     def __init__(self, grid_settings=None, settings=None):
         gs = grid_settings if grid_settings is not None else GlobalGridSettings()
@@ -203,6 +203,10 @@ class Vfh:
             self.threshold_low = self.threshold
         self.use_cost = self.plus and (s.cost_target_mu1 or s.cost_heading_mu2 or s.cost_previous_mu3)
         self.hist = array("i", [0] * K)
+        # per sector: the largest weight (the nearest cell) among cells of certainty >= near_cert_min
+        # in that sector (its own sector, not enlarged), and that distance in cm (-1 = none)
+        self.sector_near_w = array("H", [0] * K)
+        self.sector_near_cm = array("h", [-1] * K)
         self.smooth = array("i", [0] * K)
         self._h2 = array("i", [0] * (2 * K))
         self.free = bytearray(K)
@@ -302,7 +306,10 @@ class Vfh:
 
     def _histogram(self, cert):
         """eq. 4.1/4.4 into hist; also the nearest certain cell (the largest weight among cells of
-        certainty >= near_cert_min): near_cm (d_max - w/b, -1 if none) and near_sector."""
+        certainty >= near_cert_min): near_cm (d_max - w/b, -1 if none) and near_sector; and per
+        sector (a cell's own sector, not enlarged) the nearest such cell, sector_near_cm (-1 if
+        none): the proximity sectors the velocity brake reads (ArduPilot AP_Proximity, PX4's
+        obstacle distance bins)."""
         K = self.sectors
         h = self.hist
         for k in range(K):
@@ -312,14 +319,20 @@ class Vfh:
         cmin = self.settings.near_cert_min
         nw = 0
         ni = -1
+        snw = self.sector_near_w
+        for k in range(K):
+            snw[k] = 0
         if not self.enlarge:
             for i in range(self.ncells):
                 c = cert[i]
                 if c:
                     h[sec[i]] += c * c * w[i]   # eq. 4.1, 4.4
-                    if c >= cmin and w[i] > nw:
-                        nw = w[i]
-                        ni = i
+                    if c >= cmin:
+                        if w[i] > snw[sec[i]]:
+                            snw[sec[i]] = w[i]
+                        if w[i] > nw:
+                            nw = w[i]
+                            ni = i
             self._near(nw, ni)
             return
         h2 = self._h2
@@ -334,14 +347,22 @@ class Vfh:
                 a = lo[i]
                 for k in range(a, a + cnt[i]):
                     h2[k] += m
-                if c >= cmin and w[i] > nw:
-                    nw = w[i]
-                    ni = i
+                if c >= cmin:
+                    if w[i] > snw[sec[i]]:
+                        snw[sec[i]] = w[i]
+                    if w[i] > nw:
+                        nw = w[i]
+                        ni = i
         for k in range(K):
             h[k] = h2[k] + h2[k + K]
         self._near(nw, ni)
 
     def _near(self, nw, ni):
+        snw = self.sector_near_w
+        snc = self.sector_near_cm
+        b = self.weight_b
+        for k in range(self.sectors):
+            snc[k] = self.d_max_cm - snw[k] // b if snw[k] else -1
         if ni < 0:
             self.near_cm = -1
             self.near_sector = -1

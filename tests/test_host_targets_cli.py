@@ -65,7 +65,7 @@ def test_virtual_target_handshake_and_grid_request(board, kind):
         hello = t.open()
         assert hello.board_kind == getattr(P, kind) and hello.sonar_count == 11
         g = t.request(P.REQ_GRID)
-        assert g.size == 24 and len(g.cert_nibbles) == 288
+        assert (g.size, g.cell_cm) == (24, 80) and len(g.cert_nibbles) == P.GRID_SIZE_MAX ** 2 // 2
         assert t.proc.poll() is None
         proc = t.proc
     assert proc.poll() is not None                   # closed with the target

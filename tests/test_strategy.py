@@ -20,7 +20,16 @@ def eq47_us(angle_deg, cal):
 class FakeVfh:
     """The Vfh attributes the strategy reads; no nearest obstacle, no density on the heading."""
 
-    def __init__(self, steer, blocked, k_fd=-1, smooth=(), threshold=0, near_cm=-1, near_sector=-1):
+    def __init__(self, steer, blocked, k_fd=-1, smooth=(), threshold=0, near_cm=-1, near_sector=-1,
+                 sector_near_cm=None):
+        self.sectors = 24
+        # proximity sectors: by default the nearest cell alone
+        self.sector_near_cm = [-1] * 24
+        if sector_near_cm is not None:
+            for k, d in sector_near_cm.items():
+                self.sector_near_cm[k] = d
+        elif near_sector >= 0:
+            self.sector_near_cm[near_sector] = near_cm
         self.steer = steer
         self.blocked = blocked
         self.k_fd = k_fd
@@ -136,6 +145,21 @@ def test_velocity_brake_leans_only_above_the_allowed_approach_speed():
     s.step(PILOT, 0, FakeVfh(True, True, near_cm=60, near_sector=0), HOVER)
     assert s.allowed_cm_s == 0
     assert s.lean_pitch_cdeg == -((3000 * 16244) >> 14)
+
+
+def test_velocity_brake_leans_from_the_sector_it_closes_on_fastest_not_the_nearest():
+    # GIVEN a tree 1.2 m away due east (sector 6) and a wall 2.0 m ahead (sector 0), flying north
+    # at 2.5 m/s: the tree is nearer but the vehicle is not closing on it
+    vfh = FakeVfh(True, True, near_cm=120, near_sector=6, sector_near_cm={6: 120, 0: 200})
+    s = _vbrake()
+    s.vel_valid, s.vn_cm_s, s.ve_cm_s = True, 250, 0
+    s.step(PILOT, 0, vfh, HOVER)
+    # THEN it brakes against the wall (straight back), not sideways away from the tree
+    assert s.brake_sector == 0
+    assert s.lean_pitch_cdeg < 0 and abs(s.lean_roll_cdeg) < abs(s.lean_pitch_cdeg) // 5
+    # and beyond brake_distance_cm nothing counts
+    s.step(PILOT, 0, FakeVfh(True, True, near_cm=420, near_sector=0), HOVER)
+    assert (s.brake_sector, s.lean_roll_cdeg, s.lean_pitch_cdeg) == (-1, 0, 0)
 
 
 def test_velocity_brake_falls_back_to_the_distance_rule_without_a_velocity():

@@ -336,3 +336,38 @@ def test_side_hysteresis_keeps_going_round_the_same_side():
     g3 = blocking_grid(v, {1, 2, 3, 4, 5} | set(range(14, 19)))
     v.step(g3, 0, 0)
     assert v.k_n == 1
+
+
+@pytest.mark.parametrize("profile", ["thesis", "vfh_plus"])
+def test_proximity_sectors_hold_each_sectors_nearest_certain_cell(profile):
+    # independent reference: atan2 and hypot over the cell centres (the vehicle at the centre
+    # cell's centre), the cell's own sector (no enlargement), certainty >= near_cert_min
+    import math
+    import random
+    from shared_algos.global_grid import GlobalGridSettings
+    from shared_algos.vfh import VfhSettings
+    gs = GlobalGridSettings()
+    vs = VfhSettings(profile=profile, smoothing_l=0, window_cm=480)
+    v = Vfh(gs, vs)
+    rng = random.Random(5)
+    n, c, cell = gs.size, gs.size // 2, gs.cell_cm
+    for trial in range(20):
+        cert = bytearray(n * n)
+        for _ in range(rng.randint(0, 40)):
+            cert[rng.randrange(n * n)] = rng.randint(1, 15)
+        cert[c * n + c] = 0
+        v.step(cert, 0, 0)
+        want = [-1] * v.sectors
+        for i in range(n * n):
+            if cert[i] < vs.near_cert_min:
+                continue
+            dn, de = i // n - c, i % n - c
+            d = math.isqrt((dn * cell) ** 2 + (de * cell) ** 2)
+            if d >= v.d_max_cm:
+                continue          # weight 0: outside the active window
+            k = int(math.floor((math.degrees(math.atan2(de, dn)) % 360.0) / (360.0 / v.sectors) + 1e-9))
+            if want[k] < 0 or d < want[k]:
+                want[k] = d
+        assert list(v.sector_near_cm) == want, trial
+        near = [d for d in want if d >= 0]
+        assert v.near_cm == (min(near) if near else -1)

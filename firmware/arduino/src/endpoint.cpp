@@ -208,14 +208,16 @@ static int16_t sat_i16(int32_t v)
 
 void BoardEndpoint::send_grid()
 {
-    // streamed: origin, size, then the certainties packed 4 bits a cell (saturated at 15)
+    // streamed: origin, size, cell side, then the certainties packed 4 bits a cell (saturated
+    // at 15)
     const uint16_t n = (uint16_t)Pipeline::GRID_SIZE * Pipeline::GRID_SIZE;
     out.begin(MSG_GRID, GRID_LEN);
-    uint8_t hdr[5];
+    uint8_t hdr[7];
     wr_u16(hdr, (uint16_t)sat_i16(pipeline.grid_origin_n()));
     wr_u16(hdr + 2, (uint16_t)sat_i16(pipeline.grid_origin_e()));
     hdr[4] = Pipeline::GRID_SIZE;
-    out.bytes(hdr, 5);
+    wr_u16(hdr + 5, (uint16_t)tables::GLOBAL_CELL_CM);
+    out.bytes(hdr, 7);
     const uint8_t *cert = pipeline.grid_cert();
     const uint16_t nib = GRID_CERT_NIBBLES_COUNT;
     for (uint16_t j = 0; j < nib; j++) {
