@@ -128,6 +128,12 @@ def generate():
             off += SIZE[code] * count
         w("}")
         w("")
+    # the board only ever decodes host->board frames: its receive buffer is sized by the largest
+    # of them, not by MAX_PAYLOAD (GRID, board->host and streamed, is far larger)
+    host_max = max(P.PAYLOAD_LEN[t] for t in P.MESSAGES if P.MESSAGES[t][2] == "host->board")
+    w("// the largest host->board payload (what a board's decoder must hold; MAX_PAYLOAD is GRID's)")
+    w("constexpr uint16_t HOST_TO_BOARD_MAX_PAYLOAD = %d;" % host_max)
+    w("")
     w("// payload length of a message type, 0xFFFF for an unknown type")
     w("inline uint16_t payload_len(uint8_t msg_type) {")
     w("    switch (msg_type) {")

@@ -18,7 +18,9 @@ inline uint16_t crc16_byte(uint16_t crc, uint8_t b)
 // Bounded streaming decoder. ``accept_mask``: bit per accepted message type, see accept_bit().
 // Live bytes are buf[start, end). Counters wrap like the wire fields they feed.
 struct Decoder {
-    static constexpr uint16_t CAPACITY_MAX = 2 * (SENSOR_LEN + OVERHEAD);  // board side: 2 SENSOR frames
+    // board side: two of the largest host->board frame (SENSOR). Never MAX_FRAME: that is GRID's,
+    // board->host only and streamed by FrameWriter (1168 bytes with 48 cells a side)
+    static constexpr uint16_t CAPACITY_MAX = 2 * (HOST_TO_BOARD_MAX_PAYLOAD + OVERHEAD);
 
     uint8_t buf[CAPACITY_MAX];
     uint16_t capacity;

@@ -68,12 +68,12 @@ constexpr uint8_t BOARD_PYTHON = 1;
 constexpr uint8_t BOARD_MICROPYTHON = 2;
 constexpr uint8_t BOARD_AVR = 3;
 constexpr uint8_t BOARD_AVR_LITERAL = 4;
-constexpr uint8_t GRID_SIZE_MAX = 24;
+constexpr uint8_t GRID_SIZE_MAX = 48;
 constexpr uint8_t SONARS = 11;
 constexpr uint8_t RC_CHANNELS = 8;
 constexpr uint8_t OUT_CHANNELS = 4;
-constexpr uint16_t MAX_PAYLOAD = 293;
-constexpr uint16_t MAX_FRAME = 302;
+constexpr uint16_t MAX_PAYLOAD = 1159;
+constexpr uint16_t MAX_FRAME = 1168;
 constexpr uint8_t TIMING_STAGES_N = 6;
 constexpr uint8_t TIMING_STAGE_INDEX_AHRS = 0;
 constexpr uint8_t TIMING_STAGE_INDEX_LOCAL_GRID = 1;
@@ -375,30 +375,34 @@ inline void pack(const ErrorMsg &m, uint8_t *p) {
     wr_u16(p + 3, (uint16_t)m.count);
 }
 
-// GRID (0x24, board->host): 293 payload bytes
-constexpr uint16_t GRID_LEN = 293;
+// GRID (0x24, board->host): 1159 payload bytes
+constexpr uint16_t GRID_LEN = 1159;
 constexpr uint16_t GRID_ORIGIN_N_OFFSET = 0;  // int16_t
 constexpr uint16_t GRID_ORIGIN_E_OFFSET = 2;  // int16_t
 constexpr uint16_t GRID_SIZE_OFFSET = 4;  // uint8_t
-constexpr uint16_t GRID_CERT_NIBBLES_OFFSET = 5;  // uint8_t[288]
-constexpr uint16_t GRID_CERT_NIBBLES_COUNT = 288;
+constexpr uint16_t GRID_CELL_CM_OFFSET = 5;  // uint16_t
+constexpr uint16_t GRID_CERT_NIBBLES_OFFSET = 7;  // uint8_t[1152]
+constexpr uint16_t GRID_CERT_NIBBLES_COUNT = 1152;
 struct GridMsg {
     int16_t origin_n;  // world cell index (north) of grid row 0
     int16_t origin_e;  // world cell index (east) of grid col 0
     uint8_t size;  // cells per side
-    uint8_t cert_nibbles[288];  // certainty, 4 bits per cell, row-major, low nibble first (values above 15 saturate)
+    uint16_t cell_cm;  // cell side, cm
+    uint8_t cert_nibbles[1152];  // certainty, 4 bits per cell, row-major, low nibble first (values above 15 saturate)
 };
 inline void unpack(const uint8_t *p, GridMsg &m) {
     m.origin_n = rd_i16(p + 0);
     m.origin_e = rd_i16(p + 2);
     m.size = rd_u8(p + 4);
-    for (uint16_t i = 0; i < 288; i++) m.cert_nibbles[i] = rd_u8(p + 5 + 1 * i);
+    m.cell_cm = rd_u16(p + 5);
+    for (uint16_t i = 0; i < 1152; i++) m.cert_nibbles[i] = rd_u8(p + 7 + 1 * i);
 }
 inline void pack(const GridMsg &m, uint8_t *p) {
     wr_u16(p + 0, (uint16_t)m.origin_n);
     wr_u16(p + 2, (uint16_t)m.origin_e);
     wr_u8(p + 4, (uint8_t)m.size);
-    for (uint16_t i = 0; i < 288; i++) wr_u8(p + 5 + 1 * i, (uint8_t)m.cert_nibbles[i]);
+    wr_u16(p + 5, (uint16_t)m.cell_cm);
+    for (uint16_t i = 0; i < 1152; i++) wr_u8(p + 7 + 1 * i, (uint8_t)m.cert_nibbles[i]);
 }
 
 // FENCE_STATE (0x25, board->host): 19 payload bytes
@@ -493,6 +497,9 @@ inline void pack(const FenceMsg &m, uint8_t *p) {
     wr_u32(p + 15, (uint32_t)m.east_max_cm);
 }
 
+// the largest host->board payload (what a board's decoder must hold; MAX_PAYLOAD is GRID's)
+constexpr uint16_t HOST_TO_BOARD_MAX_PAYLOAD = 80;
+
 // payload length of a message type, 0xFFFF for an unknown type
 inline uint16_t payload_len(uint8_t msg_type) {
     switch (msg_type) {
@@ -503,7 +510,7 @@ inline uint16_t payload_len(uint8_t msg_type) {
     case 0x21: return 29;
     case 0x22: return 24;
     case 0x23: return 5;
-    case 0x24: return 293;
+    case 0x24: return 1159;
     case 0x25: return 19;
     case 0x30: return 1;
     case 0x31: return 1;
