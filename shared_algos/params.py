@@ -64,6 +64,10 @@ PRESETS = {
         # against 82.75 % with wide = 3 (4 sectors)
         "vfh.profile": "vfh_plus",
         "vfh.smoothing_l": 0,
+        # enlargement r = 50 cm radius + 20 cm margin (thesis-free VFH+ default 30): with the
+        # velocity brake the margin no longer has to stand in for braking, and 4 m wall gaps seen
+        # at an angle stay open. 400 mixed worlds at 1.5 m/s: 95.75 % against 94 % with 30 cm
+        "vfh.safety_margin_cm": 20,
         "vfh.cost_target_mu1": 0,
         "vfh.cost_heading_mu2": 0,
         "vfh.cost_previous_mu3": 0,
