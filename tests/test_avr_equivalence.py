@@ -157,11 +157,20 @@ def vfh_vectors(seed=3, n=200):
 
 def vfh_reply(v, d):
     """The runner's 'V' reply for Vfh ``v`` after a step that returned ``d``."""
+    K = v.sectors
     out = struct.pack("<ihhBBBB", d, v.k_n, v.k_f, 1 if v.blocked else 0, 1 if v.steer else 0,
                       v.wide_count, v.valley_count)
-    out += struct.pack("<24i", *v.hist) + struct.pack("<24i", *v.smooth) + bytes(v.free)
+    out += struct.pack("<%di" % K, *v.hist) + struct.pack("<%di" % K, *v.smooth) + bytes(v.free)
     out += struct.pack("<hb", v.near_cm, v.near_sector)   # nearest certain cell (strategy's lean-away)
+    out += struct.pack("<%dh" % K, *v.sector_near_cm)      # per sector (the velocity brake's)
     return out
+
+
+def vfh_near_of(reply, K=24):
+    """near_cm, near_sector and sector_near_cm out of a 'V' reply."""
+    o = 12 + 9 * K
+    near_cm, near_sector = struct.unpack("<hb", reply[o:o + 3])
+    return near_cm, near_sector, list(struct.unpack("<%dh" % K, reply[o + 3:o + 3 + 2 * K]))
 
 
 @pytest.mark.parametrize("where", RUNNERS)
@@ -172,7 +181,15 @@ def test_vfh_bit_exact(built, where):
     assert bad == [], "VFH differs from shared_algos at vectors %s" % bad[:10]
     dirs = [struct.unpack("<i", w[:4])[0] for w in want[1:]]
     assert -1 in dirs and any(d >= 0 for d in dirs)   # both hover and steering were exercised
-    assert any(struct.unpack("<h", w[-3:-1])[0] >= 0 for w in want[1:])   # a nearest cell was found
+    nears = [vfh_near_of(w) for w in want[1:]]
+    assert any(n[0] >= 0 for n in nears)              # a nearest cell was found
+    # sector_near_cm: grids with many proximity sectors, with sectors nearer than others, and with
+    # a sector holding only cells below near_cert_min (-1 though its histogram is not empty)
+    assert any(sum(1 for d in n[2] if d >= 0) >= 12 for n in nears)
+    assert any(len(set(d for d in n[2] if d >= 0)) >= 3 for n in nears)
+    assert all(n[0] == (min([d for d in n[2] if d >= 0]) if n[0] >= 0 else -1) for n in nears)
+    hists = [struct.unpack("<24i", w[12:12 + 96]) for w in want[1:]]
+    assert any(h[k] > 0 and n[2][k] < 0 for h, n in zip(hists, nears) for k in range(24))
 
 
 @pytest.mark.parametrize("where", RUNNERS)
@@ -206,13 +223,14 @@ def test_isqrt_bit_exact_on_both_runners(built):
 
 # ---- the strategy's velocity brake: bit-exact -----------------------------------------------------
 
-STRATEGY_REPLY = "<4HB8i"
+STRATEGY_REPLY = "<4HB8ib"
 
 
 def strategy_reply(st, md):
     return struct.pack(STRATEGY_REPLY, *(list(st.out_us) + [md, st.lean_roll_cdeg, st.lean_pitch_cdeg,
                                                            st.approach_cm_s, st.allowed_cm_s, st.slow_q8,
-                                                           st.error_cdeg, st.roll_cdeg, st.yaw_stick_cdeg]))
+                                                           st.error_cdeg, st.roll_cdeg, st.yaw_stick_cdeg,
+                                                           st.brake_sector]))
 
 
 def brake_vectors(seed=8, n=600):
@@ -229,7 +247,7 @@ def brake_vectors(seed=8, n=600):
     orig = st._lean
 
     def spy(vfh, yaw_cdeg):   # records what the lean-away saw (the vectors' coverage)
-        calls.append(vfh.near_cm)
+        calls.append((vfh.near_cm, vfh.near_sector, list(vfh.sector_near_cm)))
         orig(vfh, yaw_cdeg)
     st._lean = spy
     vmax = int(CFG.nav.max_speed_m_s * 100)
@@ -292,8 +310,21 @@ def brake_vectors(seed=8, n=600):
                                                                    1 if valid else 0]))))
         want.append(strategy_reply(st, md))
         cases.append((list(calls), valid, st.vn_cm_s, st.ve_cm_s, st.approach_cm_s, st.allowed_cm_s,
-                      st.lean_roll_cdeg, st.lean_pitch_cdeg))
+                      st.lean_roll_cdeg, st.lean_pitch_cdeg, st.brake_sector))
     return recs, want, cases
+
+
+def sector_speeds(snc, vn, ve, s=CFG.strategy, width=36000 // CFG.vfh.sectors):
+    """Per proximity sector within brake_distance_cm: {k: (d, approach speed, allowed speed)}, as
+    the velocity brake defines them (the test's own reading, for coverage)."""
+    out = {}
+    for k, d in enumerate(snc):
+        if 0 <= d < s.brake_distance_cm:
+            b = k * width + width // 2
+            room = d - s.brake_stop_cm
+            out[k] = (d, (vn * cos_q14(b) + ve * sin_q14(b)) >> 14,
+                      isqrt(2 * s.brake_accel_cm_s2 * room) if room > 0 else 0)
+    return out
 
 
 @pytest.mark.parametrize("where", RUNNERS)
@@ -305,38 +336,356 @@ def test_strategy_velocity_brake_bit_exact(built, where):
     assert len(got) == len(want)
     bad = [k for k in range(len(want)) if got[k] != want[k]]
     assert bad == [], "VFH + strategy differ from shared_algos at records %s" % bad[:10]
-    # coverage: what the Python lean-away did in these vectors
+    # coverage: what the Python lean-away did in these vectors, seen from the nearest cell's sector
+    # (the one the vectors aim the velocity at)
     seen = set()
     top = s.brake_max_deg * 100
-    for calls, valid, vn, ve, v, allowed, lr, lp in cases:
-        if not calls or not (0 <= calls[0] < s.brake_distance_cm):
+    for calls, valid, vn, ve, v, allowed, lr, lp, ks in cases:
+        if not calls or not (0 <= calls[0][0] < s.brake_distance_cm):
             continue
-        d = calls[0]
+        d, kn, snc = calls[0]
         lean = lr != 0 or lp != 0
         if not valid:
             seen.add("no velocity: distance rule" if lean else "no velocity, no lean")
             continue
+        sp = sector_speeds(snc, vn, ve)
+        assert (ks >= 0) == any(vk > ak for _d, vk, ak in sp.values())
+        _d, vk, ak = sp[kn]
         if d <= s.brake_stop_cm:
-            seen.add("d <= stop, approaching" if v > 0 and lean else "d <= stop, not approaching")
-        elif v > allowed:
+            seen.add("d <= stop, approaching" if vk > 0 and lean else "d <= stop, not approaching")
+        elif vk > ak:
             seen.add("faster than allowed")
-            if v == allowed + 1:
+            if vk == ak + 1:
                 seen.add("1 cm/s above the limit")
-            if (v - allowed) * s.brake_gain_cdeg_per_cm_s >= top:
-                seen.add("lean at brake_max_deg")
         else:
             seen.add("slower than allowed")
-            if v == allowed:
+            if vk == ak:
                 seen.add("at the limit")
-            assert not lean
-        if vn < 0 and ve < 0 and v > allowed:
+        if ks >= 0 and (v - allowed) * s.brake_gain_cdeg_per_cm_s >= top:
+            seen.add("lean at brake_max_deg")
+        if vn < 0 and ve < 0 and ks >= 0:
             seen.add("both components negative, braking")
-        if v < 0:
+        if vk < 0:
             seen.add("moving away")
     expected = {"no velocity: distance rule", "d <= stop, approaching", "d <= stop, not approaching",
                 "faster than allowed", "lean at brake_max_deg", "slower than allowed",
                 "both components negative, braking", "moving away", "at the limit", "1 cm/s above the limit"}
     assert expected <= seen, expected - seen
+
+
+def sector_brake_vectors(seed=10, n=700):
+    """The velocity brake per proximity sector (VFH sector_near_cm): VFH steps on grids whose
+    certain cells lie in several sectors within brake_distance_cm, each followed by a strategy step
+    (hovering or steering) with a ground velocity. Scenarios: several sectors within the distance at
+    random velocities; the nearest cell behind and a farther one ahead, flown toward (the sector
+    braked against is not the nearest); mirrored cells with a velocity along the mirror axis (two
+    sectors with the same excess: the first wins); cells within the distance but none approached
+    beyond its allowed speed; certain cells only beyond the distance (the early return); several
+    cells in one sector with cells below near_cert_min nearer (ignored); dense grids; an empty grid;
+    no valid velocity. Returns records, the expected replies and per vector what the Python saw."""
+    st_s = CFG.strategy
+    v = Vfh(CFG.global_grid, CFG.vfh)
+    st = Strategy(calibrations_from_settings(CFG.rc, 4), st_s)
+    vmax = int(CFG.nav.max_speed_m_s * 100)
+    size = CFG.global_grid.size
+    c0 = size // 2
+    cmin = CFG.vfh.near_cert_min
+    cell = CFG.global_grid.cell_cm
+    dist = st_s.brake_distance_cm
+    within = [(dn, de) for dn in range(-6, 7) for de in range(-6, 7)
+              if (dn, de) != (0, 0) and isqrt((dn * cell) ** 2 + (de * cell) ** 2) < dist]
+    beyond = [(dn, de) for dn in range(-7, 8) for de in range(-7, 8)
+              if dist <= isqrt((dn * cell) ** 2 + (de * cell) ** 2) < v.d_max_cm]
+    assert within and beyond
+    rng = random.Random(seed)
+
+    def put(cert, dn, de, c=None):
+        cert[(c0 + dn) * size + c0 + de] = c if c is not None else rng.choice((15, 15, cmin, 10))
+
+    def vel(course_cdeg, sp):
+        a = math.radians(course_cdeg / 100.0)
+        return int(round(sp * math.cos(a))), int(round(sp * math.sin(a)))
+
+    def bearing(dn, de):
+        return int(round(math.degrees(math.atan2(de, dn)) * 100)) % 36000
+
+    recs, want, cases = [V.rec("v"), V.rec("s")], [b"", b""], []
+    for k in range(n):
+        kind = k % 9
+        cert = bytearray(size * size)
+        course, sp = rng.randrange(36000), rng.randrange(0, 900)
+        if kind == 0:      # several sectors within the distance, any velocity
+            for _ in range(rng.randrange(2, 7)):
+                put(cert, *rng.choice(within))
+            if rng.random() < 0.2:
+                sp = rng.randrange(0, vmax + 1)
+        elif kind == 1:    # the nearest behind, a farther one ahead: flown toward the farther
+            dn, de = rng.choice([o for o in within if o[0] ** 2 + o[1] ** 2 <= 2])
+            put(cert, dn, de, 15)
+            far = [o for o in within if o[0] ** 2 + o[1] ** 2 >= 9 and o[0] * dn + o[1] * de < 0]
+            fn, fe = rng.choice(far)
+            put(cert, fn, fe, 15)
+            course, sp = bearing(fn, fe) + rng.randrange(-1000, 1000), rng.randrange(150, 900)
+        elif kind == 2:    # mirrored about the velocity's axis: equal excess in two sectors
+            ax = rng.randrange(4)   # velocity north, east, south, west
+            for _ in range(rng.randrange(1, 3)):
+                a, b = rng.choice([o for o in within if o[0] > 0 and o[1] != 0])   # ahead, off the axis
+                cells = {0: ((a, b), (a, -b)), 1: ((b, a), (-b, a)), 2: ((-a, b), (-a, -b)),
+                         3: ((b, -a), (-b, -a))}[ax]
+                c = rng.choice((15, cmin))
+                for dn, de in cells:
+                    put(cert, dn, de, c)
+            course, sp = ax * 9000, rng.randrange(200, 900)
+        elif kind == 3:    # within the distance, none approached beyond its allowed speed
+            for _ in range(rng.randrange(1, 5)):
+                put(cert, *rng.choice(within))
+            sp = rng.choice((0, rng.randrange(0, 60), rng.randrange(100, 600)))
+            if sp >= 100:   # away from the first cell placed
+                nz = [i for i in range(size * size) if cert[i] >= cmin]
+                if nz:
+                    dn, de = nz[0] // size - c0, nz[0] % size - c0
+                    course = bearing(dn, de) + 18000 + rng.randrange(-3000, 3000)
+        elif kind == 4:    # certain cells only beyond the brake distance (cells below near_cert_min nearer)
+            for _ in range(rng.randrange(1, 5)):
+                put(cert, *rng.choice(beyond))
+            if rng.random() < 0.5:
+                put(cert, *rng.choice(within), c=rng.randrange(1, cmin))
+            sp = rng.randrange(300, vmax + 1)
+        elif kind == 5:    # one sector, several cells: its nearest counts; weaker cells nearer ignored
+            dn, de = rng.choice([o for o in within if o[0] ** 2 + o[1] ** 2 >= 8])
+            for t in (1.0, 0.75, 0.5):
+                put(cert, int(round(dn * t)), int(round(de * t)), 15 if t != 0.5 else rng.randrange(1, cmin + 1))
+            course, sp = bearing(dn, de) + rng.randrange(-2000, 2000), rng.randrange(100, 900)
+        elif kind == 6:    # dense: many proximity sectors
+            for i in range(size * size):
+                if rng.random() < 0.3:
+                    cert[i] = rng.randrange(1, 16)
+            cert[c0 * size + c0] = 0
+            if rng.random() < 0.3:
+                sp = rng.randrange(0, vmax + 1)
+        elif kind == 7:    # a ring of cells within the distance, fast in any direction
+            r2 = rng.choice((4, 9, 16))
+            for dn, de in within:
+                if abs(dn * dn + de * de - r2) <= 2 and rng.random() < 0.7:
+                    put(cert, dn, de, 15)
+            sp = rng.randrange(300, vmax + 1)
+        # kind 8: an empty grid
+        target = rng.randrange(0, 36000)
+        yaw = rng.randrange(0, 36000)
+        d = v.step(cert, target, yaw)
+        recs.append(V.rec("V", bytes(cert) + struct.pack("<ii", target, yaw)))
+        want.append(vfh_reply(v, d))
+        vn, ve = vel(course, sp) if kind != 2 else {0: (sp, 0), 9000: (0, sp), 18000: (-sp, 0),
+                                                     27000: (0, -sp)}[course]
+        valid = rng.random() < 0.9
+        pilot = [rng.randrange(1100, 1900), rng.randrange(1300, 1700), rng.randrange(1200, 1800),
+                 rng.randrange(1300, 1700)]
+        direction = HOVER if d == HOVER or rng.random() < 0.6 else d
+        st.vn_cm_s, st.ve_cm_s, st.vel_valid = (vn, ve, True) if valid else (0, 0, False)
+        md = st.step(pilot, yaw, v, direction)
+        recs.append(V.rec("S", struct.pack("<4Hiihhb", *(pilot + [yaw, direction, st.vn_cm_s, st.ve_cm_s,
+                                                                   1 if valid else 0]))))
+        want.append(strategy_reply(st, md))
+        cases.append((kind, valid, st.vn_cm_s, st.ve_cm_s, v.near_cm, v.near_sector, list(v.sector_near_cm),
+                      md, st.brake_sector, st.approach_cm_s, st.allowed_cm_s, st.lean_roll_cdeg,
+                      st.lean_pitch_cdeg))
+    return recs, want, cases
+
+
+@pytest.mark.parametrize("where", RUNNERS)
+def test_strategy_sector_brake_bit_exact(built, where):
+    s = CFG.strategy
+    assert s.brake_mode == "velocity" and s.brake_distance_cm > 0   # the compiled configuration
+    recs, want, cases = sector_brake_vectors()
+    got = [p for _op, p in run(where, recs)]
+    assert len(got) == len(want)
+    bad = [k for k in range(len(want)) if got[k] != want[k]]
+    assert bad == [], "VFH + strategy differ from shared_algos at records %s" % bad[:10]
+    # coverage: what the Python velocity brake did
+    seen = set()
+    top = s.brake_max_deg * 100
+    for kind, valid, vn, ve, near_cm, near_k, snc, md, ks, v, allowed, lr, lp in cases:
+        if md not in (P.MODE_HOVER, P.MODE_STEER):
+            continue   # no lean-away there (lean_in_passthrough off): brake_sector kept from before
+        if kind == 8:
+            seen.add("empty grid")
+        if not valid:
+            seen.add("no velocity")
+            continue
+        if not (0 <= near_cm < s.brake_distance_cm):
+            if near_cm >= 0:
+                assert ks == -1 and lr == lp == 0
+                seen.add("certain cells only beyond the brake distance")
+            continue
+        sp = sector_speeds(snc, vn, ve)
+        ex = dict((k, vk - ak) for k, (_d, vk, ak) in sp.items())
+        best = max(ex.values())
+        if best <= 0:
+            assert ks == -1 and lr == lp == 0
+            seen.add("within the distance, none exceeding")
+            continue
+        assert ks == min(k for k in ex if ex[k] == best) and v - allowed == best
+        if len(sp) >= 3:
+            seen.add("three or more sectors within the distance, braking")
+        if len(sp) >= 10:
+            seen.add("ten or more sectors within the distance, braking")
+        if ks != near_k:
+            seen.add("braked sector is not the nearest")
+            if ex.get(near_k, 0) > 0:
+                seen.add("the nearest also exceeds, another exceeds more")
+        if sum(1 for k in ex if ex[k] == best) >= 2:
+            seen.add("tie: the first sector wins")
+        if best * s.brake_gain_cdeg_per_cm_s >= top:
+            seen.add("lean at brake_max_deg")
+        else:
+            seen.add("lean below brake_max_deg")
+        if kind == 5 and ks == near_k:
+            seen.add("one sector, several cells")
+    expected = {"empty grid", "no velocity", "certain cells only beyond the brake distance",
+                "within the distance, none exceeding", "three or more sectors within the distance, braking",
+                "ten or more sectors within the distance, braking", "braked sector is not the nearest",
+                "the nearest also exceeds, another exceeds more", "tie: the first sector wins",
+                "lean at brake_max_deg", "lean below brake_max_deg", "one sector, several cells"}
+    assert expected <= seen, expected - seen
+
+
+def synthetic_brake_vectors(seed=11, n=900):
+    """The velocity brake on proximity sets given directly (op 'b': the runner's Vfh near_cm,
+    near_sector and sector_near_cm set, as the Python's are), not only those a grid's geometry
+    yields: distances at brake_stop_cm - 1, stop, stop + 1, brake_distance_cm - 1, the distance
+    itself (excluded), 0, and where 2 a (d - stop) is a perfect square (allowed exact: the boundary
+    of the port's square test); a sector approached exactly at, one below and one above its allowed
+    speed; mirrored sectors with a velocity along the axis (ties, also at a perfect square: the
+    later sector's test lands exactly on x == t^2); every sector within the distance at the fastest
+    velocity (the search's worst case); random sets; no velocity."""
+    st_s = CFG.strategy
+    v = Vfh(CFG.global_grid, CFG.vfh)
+    st = Strategy(calibrations_from_settings(CFG.rc, 4), st_s)
+    K, width = v.sectors, v.sector_cdeg
+    vmax = int(CFG.nav.max_speed_m_s * 100)
+    dist, stop, acc = st_s.brake_distance_cm, st_s.brake_stop_cm, st_s.brake_accel_cm_s2
+    squares = [stop + r for r in range(1, dist - stop) if isqrt(2 * acc * r) ** 2 == 2 * acc * r]
+    assert squares
+    special = [0, 1, stop - 1, stop, stop + 1, dist - 1, dist, dist + 1] + squares
+    rng = random.Random(seed)
+
+    def allowed_of(d):
+        return isqrt(2 * acc * (d - stop)) if d > stop else 0
+
+    def aim(k, want_v):
+        """a velocity toward sector k's centre whose projection on it is want_v (or near it)"""
+        b = k * width + width // 2
+        cb, sb = cos_q14(b), sin_q14(b)
+        for sp in sorted(range(max(0, want_v - 3), want_v + 5), key=lambda x: abs(x - want_v)):
+            vn, ve = int(round(sp * cb / 16384.0)), int(round(sp * sb / 16384.0))
+            if (vn * cb + ve * sb) >> 14 == want_v:
+                return vn, ve
+        return int(round(want_v * cb / 16384.0)), int(round(want_v * sb / 16384.0))
+
+    recs, want, cases = [V.rec("v"), V.rec("s")], [b"", b""], []
+    empty = bytearray(CFG.global_grid.size ** 2)
+    for i in range(n):
+        kind = i % 6
+        snc = [-1] * K
+        course, sp = rng.randrange(36000), rng.randrange(0, 900)
+        vn, ve = None, None
+        if kind == 0:      # random sets
+            for k in rng.sample(range(K), rng.randrange(1, K + 1)):
+                snc[k] = rng.choice(special + [rng.randrange(0, dist + 60)] * 4)
+        elif kind == 1:    # mirrored about a velocity axis: ties (at perfect squares too)
+            ax = rng.randrange(4)
+            for _ in range(rng.randrange(1, 4)):
+                k = rng.randrange(K)
+                m = {0: K - 1 - k, 1: (K // 2 - 1 - k) % K, 2: K - 1 - k, 3: (K // 2 - 1 - k) % K}[ax]
+                snc[k] = snc[m] = rng.choice(squares + [rng.randrange(0, dist)])
+            sp = rng.randrange(100, 1200)
+            vn, ve = {0: (sp, 0), 1: (0, sp), 2: (-sp, 0), 3: (0, -sp)}[ax]
+        elif kind == 2:    # one sector exactly at, below or above its allowed speed; others around
+            k = rng.randrange(K)
+            snc[k] = rng.choice(special[:6] + squares + [rng.randrange(stop + 1, dist)])
+            for j in rng.sample(range(K), rng.randrange(0, 4)):
+                if j != k:
+                    snc[j] = rng.randrange(0, dist + 60)
+            vn, ve = aim(k, allowed_of(snc[k]) + rng.choice((-1, 0, 0, 1, 1, 2)))
+        elif kind == 3:    # every sector within the distance, fast
+            for k in range(K):
+                snc[k] = rng.choice(special[:6] + squares + [rng.randrange(0, dist)])
+            snc = [d if d < dist else dist - 1 for d in snc]
+            sp = rng.choice((vmax, vmax - 1, rng.randrange(0, vmax + 1)))
+        elif kind == 4:    # nothing within the distance (the early return), or nothing at all
+            for k in rng.sample(range(K), rng.randrange(0, K + 1)):
+                snc[k] = rng.randrange(dist, dist + 80)
+            sp = rng.randrange(300, vmax + 1)
+        else:              # no velocity (the distance rule) on a random set
+            for k in rng.sample(range(K), rng.randrange(1, 6)):
+                snc[k] = rng.randrange(0, dist + 60)
+        if vn is None:
+            a = math.radians(course / 100.0)
+            vn, ve = int(round(sp * math.cos(a))), int(round(sp * math.sin(a)))
+        valid = kind != 5 and rng.random() < 0.95
+        present = [d for d in snc if d >= 0]
+        near_cm = min(present) if present else -1
+        near_k = rng.choice([k for k in range(K) if snc[k] == near_cm]) if present else -1
+        yaw, target = rng.randrange(36000), rng.randrange(36000)
+        d = v.step(empty, target, yaw)
+        recs.append(V.rec("V", bytes(empty) + struct.pack("<ii", target, yaw)))
+        want.append(vfh_reply(v, d))
+        v.near_cm, v.near_sector = near_cm, near_k
+        for k in range(K):
+            v.sector_near_cm[k] = snc[k]
+        recs.append(V.rec("b", struct.pack("<hb%dh" % K, near_cm, near_k, *snc)))
+        want.append(b"")
+        pilot = [rng.randrange(1100, 1900), rng.randrange(1300, 1700), rng.randrange(1200, 1800),
+                 rng.randrange(1300, 1700)]
+        direction = HOVER if rng.random() < 0.7 else rng.randrange(36000)
+        st.vn_cm_s, st.ve_cm_s, st.vel_valid = (vn, ve, True) if valid else (0, 0, False)
+        md = st.step(pilot, yaw, v, direction)
+        recs.append(V.rec("S", struct.pack("<4Hiihhb", *(pilot + [yaw, direction, st.vn_cm_s, st.ve_cm_s,
+                                                                   1 if valid else 0]))))
+        want.append(strategy_reply(st, md))
+        cases.append((kind, valid, st.vn_cm_s, st.ve_cm_s, near_cm, near_k, snc, md, st.brake_sector,
+                      st.approach_cm_s, st.allowed_cm_s))
+    return recs, want, cases
+
+
+@pytest.mark.parametrize("where", RUNNERS)
+def test_strategy_brake_synthetic_proximity_bit_exact(built, where):
+    s = CFG.strategy
+    recs, want, cases = synthetic_brake_vectors()
+    got = [p for _op, p in run(where, recs)]
+    assert len(got) == len(want)
+    bad = [k for k in range(len(want)) if got[k] != want[k]]
+    assert bad == [], "strategy differs from shared_algos at records %s" % bad[:10]
+    seen = set()
+    for kind, valid, vn, ve, near_cm, near_k, snc, md, ks, v, allowed in cases:
+        if md not in (P.MODE_HOVER, P.MODE_STEER) or not valid or not (0 <= near_cm < s.brake_distance_cm):
+            continue
+        sp = sector_speeds(snc, vn, ve)
+        ex = dict((k, vk - ak) for k, (_d, vk, ak) in sp.items())
+        best = max(ex.values())
+        if best <= 0:
+            seen.add("none exceeding")
+        else:
+            ties = [k for k in ex if ex[k] == best]
+            if len(ties) >= 2:
+                seen.add("tie")
+                xs = [2 * s.brake_accel_cm_s2 * (sp[k][0] - s.brake_stop_cm) for k in ties]
+                if any(x > 0 and isqrt(x) ** 2 == x for x in xs):
+                    seen.add("tie at a perfect square")
+            if len(sp) == len(snc):
+                seen.add("every sector within the distance, braking")
+        for k, (d, vk, ak) in sp.items():
+            if d > s.brake_stop_cm and vk == ak:
+                seen.add("exactly at the allowed speed")
+            if d > s.brake_stop_cm and vk == ak + 1 and ks == k:
+                seen.add("1 cm/s above, braked against")
+            if d == s.brake_distance_cm - 1:
+                seen.add("d = brake distance - 1")
+            if d == s.brake_stop_cm and vk > 0:
+                seen.add("d = stop, approaching")
+    assert {"none exceeding", "tie", "tie at a perfect square", "every sector within the distance, braking",
+            "exactly at the allowed speed", "1 cm/s above, braked against", "d = brake distance - 1",
+            "d = stop, approaching"} <= seen, seen
 
 
 # ---- the pipeline's GPS velocity (speed + course -> NED cm/s): bit-exact --------------------------

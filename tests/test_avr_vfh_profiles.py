@@ -109,7 +109,7 @@ def vfh_vectors(cfg, seed=31, n=320):
         out = struct.pack("<ihhBBBB", d, v.k_n, v.k_f, 1 if v.blocked else 0, 1 if v.steer else 0,
                           v.wide_count, v.valley_count)
         out += struct.pack("<%di" % v.sectors, *v.hist) + struct.pack("<%di" % v.sectors, *v.smooth) + bytes(v.free)
-        out += struct.pack("<hb", v.near_cm, v.near_sector)
+        out += struct.pack("<hb", v.near_cm, v.near_sector) + struct.pack("<%dh" % v.sectors, *v.sector_near_cm)
         want.append(out)
     return recs, want, v, held
 
@@ -131,17 +131,23 @@ def test_vfh_bit_exact(variant, where):
 
 @pytest.mark.parametrize("where", RUNNERS)
 def test_histogram_alone_bit_exact(variant, where):
-    """op 'H' (the histogram without the rest of the step): hist and the nearest certain cell."""
+    """op 'H' (the histogram without the rest of the step): hist, the nearest certain cell and
+    each sector's (sector_near_cm)."""
     name, cfg, build = variant
     v = Vfh(cfg.global_grid, cfg.vfh)
     rng = random.Random(32)
-    recs, want = [], []
+    recs, want, per_sector = [], [], []
     for cert in _grids(rng, 64, cfg.global_grid.size):
         v._histogram(cert)
         recs.append(V.rec("H", bytes(cert)))
-        want.append(struct.pack("<%di" % v.sectors, *v.hist) + struct.pack("<hb", v.near_cm, v.near_sector))
+        want.append(struct.pack("<%di" % v.sectors, *v.hist) + struct.pack("<hb", v.near_cm, v.near_sector) +
+                    struct.pack("<%dh" % v.sectors, *v.sector_near_cm))
+        per_sector.append(list(v.sector_near_cm))
     got = [p for _op, p in run(where, build, recs)]
     assert got == want, name
+    # the per-sector nearest cells: some sectors empty, several distinct distances in one grid
+    assert any(-1 in s and len(set(d for d in s if d >= 0)) >= 3 for s in per_sector)
+    assert any(all(d >= 0 for d in s) for s in per_sector)
 
 
 def test_variant_headers_record_their_config(variant):

@@ -88,7 +88,8 @@ def measure(overrides=None, preset=None):
         at = dict((m, c) for m, c in marks)
         v = Vfh(cfg.global_grid, cfg.vfh)
         v._histogram(cert)
-        want_h = struct.pack("<%di" % v.sectors, *v.hist) + struct.pack("<hb", v.near_cm, v.near_sector)
+        want_h = (struct.pack("<%di" % v.sectors, *v.hist) + struct.pack("<hb", v.near_cm, v.near_sector) +
+                  struct.pack("<%dh" % v.sectors, *v.sector_near_cm))
         v = Vfh(cfg.global_grid, cfg.vfh)
         d = v.step(cert, target, heading)
         out[name] = {"occupied_cells": sum(1 for c in cert if c),

@@ -164,10 +164,13 @@ def generate(overrides=None, preset=None):
         # doubled histogram, folded back (Vfh._histogram): sectors [first, end) modulo K, end <= 2K-1.
         # The port adds m to a cyclic difference array (K + 1 entries): += m at `first`, -= m at
         # `end`; a run past sector K-1 (end > K) wraps: += m also at 0 and -= m at end - K. Only
-        # cells of weight > 0 add anything (and only they can be the nearest certain cell). They
-        # are walked in index order, grouped in runs of consecutive cells:
-        #   run: start index (LE 16), n (1..255), then n records: weight (LE 16), first, end'
-        #   end' = end (<= K), or (end - K) | 0x80 for a wrapping run
+        # cells of weight > 0 add anything (and only they can be the nearest certain cell, of the
+        # grid or of their own sector). They are walked in index order, grouped in runs of
+        # consecutive cells:
+        #   run: start index (LE 16), n (1..255), then n records: weight (LE 16), own2, first, end'
+        #   own2 = 2 x the cell's own (eq. 4.3) sector: the byte offset of its 16-bit entry in the
+        #   per-sector nearest weights (Vfh.sector_near_w); end' = end (<= K), or (end - K) | 0x80
+        #   for a wrapping run
         K = vt["sectors"]
         lo, cnt = vt["enl_lo"], vt["enl_count"]
         sums2 = [0] * K
@@ -179,7 +182,7 @@ def generate(overrides=None, preset=None):
             if w > 0:
                 e = lo[i] + cnt[i]
                 assert lo[i] < K and cnt[i] <= K and e < 2 * K
-                cells.append((i, w, lo[i], e if e <= K else ((e - K) | 0x80)))
+                cells.append((i, w, 2 * vt["sector"][i], lo[i], e if e <= K else ((e - K) | 0x80)))
         runs = []
         for c in cells:
             if runs and runs[-1][-1][0] + 1 == c[0] and len(runs[-1]) < 255:
@@ -189,9 +192,9 @@ def generate(overrides=None, preset=None):
         rec = []
         for run in runs:
             rec += [run[0][0] & 0xFF, run[0][0] >> 8, len(run)]
-            for (_i, w, first, e) in run:
-                rec += [w & 0xFF, w >> 8, first, e]
-        assert len(runs) < 256
+            for (_i, w, own2, first, e) in run:
+                rec += [w & 0xFF, w >> 8, own2, first, e]
+        assert len(runs) < 256 and 2 * (K - 1) < 256
         bound = max(sums2) * g.cert_max * g.cert_max
         o.decl.append("constexpr uint32_t VFH_ENL_SUM_MAX = %dUL;  // cert_max^2 x the largest enlarged "
                       "sector's weight sum" % bound)
@@ -201,8 +204,24 @@ def generate(overrides=None, preset=None):
         o.table("VFH_ENL_COUNT", cnt, "VFH+ number of enlarged sectors of each global cell", "uint8_t")
         o.const("VFH_ENL_CELLS", len(cells), "cells of weight > 0")
         o.const("VFH_ENL_RUNS", len(runs), "runs of consecutive such cells in VFH_ENL_REC")
-        o.table("VFH_ENL_REC", rec, "per run: start index lo, hi, n; per cell: weight lo, hi, first sector, "
-                "end (| 0x80: end - K, wrapping)", "uint8_t")
+        o.table("VFH_ENL_REC", rec, "per run: start index lo, hi, n; per cell: weight lo, hi, 2 x own sector, "
+                "first sector, end (| 0x80: end - K, wrapping)", "uint8_t")
+    # the velocity brake (Strategy._lean) projects the ground velocity on each sector's centre
+    # bearing k * width + width // 2: its Q14 cosine and sine, shared_algos.trig's values
+    width = vt["sector_cdeg"]
+    centres = [k * width + width // 2 for k in range(vt["sectors"])]
+    o.table("VFH_SECTOR_COS_Q14", [trig.cos_q14(b) for b in centres],
+            "trig.cos_q14 of each sector's centre bearing (the strategy's velocity brake)", "int16_t")
+    o.table("VFH_SECTOR_SIN_Q14", [trig.sin_q14(b) for b in centres],
+            "trig.sin_q14 of each sector's centre bearing", "int16_t")
+    # and the speed it allows toward a proximity sector at d cm, isqrt(2 a (d - stop)) (0 within
+    # brake_stop_cm), for every d below brake_distance_cm: a table lookup instead of a square root
+    st = getattr(cfg, "strategy", None)
+    if st is not None:
+        allowed = [trig.isqrt(2 * st.brake_accel_cm_s2 * (d - st.brake_stop_cm)) if d > st.brake_stop_cm else 0
+                   for d in range(st.brake_distance_cm)]
+        o.table("BRAKE_ALLOWED_CM_S", allowed, "strategy velocity brake: isqrt(2 brake_accel_cm_s2 (d - "
+                "brake_stop_cm)) for d = 0 .. brake_distance_cm - 1 (0 for d <= stop)", "uint16_t")
     # the optimised histogram walks cells sector by sector (sum order does not change integers)
     order = sorted(range(len(vt["sector"])), key=lambda i: (vt["sector"][i], i))
     order = [i for i in order if vt["weight"][i] > 0]

@@ -1,6 +1,13 @@
 #include "strategy.h"
 #include "params_gen.h"
 #include "trig.h"
+#include "tables_gen.h"
+#if defined(AVOID_PROFILE_MARKS)
+#include <avr/io.h>
+#define SMARK(v) (GPIOR0 = (v))   // the benchmark's sub-stage marks (make profile)
+#else
+#define SMARK(v) ((void)0)
+#endif
 
 using namespace proto;
 
@@ -51,6 +58,7 @@ void Strategy::init(const RcCalibration *c)
     vn_cm_s = ve_cm_s = 0;
     vel_valid = false;
     approach_cm_s = allowed_cm_s = 0;
+    brake_sector = -1;
 }
 
 bool Strategy::plausible(uint16_t pwm_us, uint8_t k) const
@@ -87,42 +95,143 @@ int32_t Strategy::slow(const Vfh &vfh, int32_t cos_e_q14) const
     return (f * (cos_e_q14 >> 6)) >> 8;
 }
 
-// ArduPilot-style lean away from the nearest certain cell. Distance rule: fraction = 1 - d / brake
+// ArduPilot-style lean away. Distance rule: from the nearest certain cell, fraction = 1 - d / brake
 // distance; roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) * fraction * max.
-// Velocity rule (brake_mode velocity, with a valid GPS velocity): lean = (v - allowed) * gain up to
-// max, v = the approach speed toward the cell's sector centre, allowed = isqrt(2 a (d - stop)); no
-// lean while v <= allowed.
+// Velocity rule (brake_mode velocity, with a valid GPS velocity): per proximity sector (each VFH
+// sector's nearest certain cell, Vfh::sector_near_cm, at the sector's centre bearing) the approach
+// speed v against allowed = isqrt(2 a (d - stop)); lean = (v - allowed) * gain up to max, away from
+// the sector with the largest excess (the first on ties); no lean while no sector exceeds.
 static_assert(params::PIPELINE_MAX_SPEED_CM_S <= 32767, "GPS velocity components are 16-bit");
-// v: |vn cos + ve sin| <= 2 * 32767 * 16384 < 2^31; (v - allowed) * gain <= 65534 * gain
+// v: |vn cos + ve sin| <= 2 * 32767 * 16384 < 2^31, so v <= 65534; (v - allowed) * gain <= 65534 * gain
 static_assert(params::STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S <= 32767, "velocity brake lean overflows int32");
-// 2 a (d - stop) with d < brake distance
-static_assert((int64_t)2 * params::STRATEGY_BRAKE_ACCEL_CM_S2 * params::STRATEGY_BRAKE_DISTANCE_CM <= 0x7FFFFFFFL,
-              "velocity brake allowed-speed argument overflows int32");
+// sector_near_cm (int16) is compared with the brake distance as 16-bit
+static_assert(0 <= params::STRATEGY_BRAKE_DISTANCE_CM && params::STRATEGY_BRAKE_DISTANCE_CM <= 32767,
+              "brake distance must fit int16");
+
+// the velocity rule's sector search (Strategy._lean, velocity): the sector k maximising
+// v_k - allowed_k > best (strict, so the first wins a tie), best starting at 0. allowed_k =
+// isqrt(2 a (d_k - stop)) comes from the generated table BRAKE_ALLOWED_CM_S (indexed by d, the
+// Python's own integers); with p = vn cos + ve sin (Q14) and v = p >> 14 (floor), v > best is
+// p >= (best + 1) << 14: most sectors cost one multiply-accumulate and a compare. Returns the
+// sector or -1; best, approach_cm_s and allowed_cm_s are the winner's.
+static inline int32_t shr14_pos(int32_t p)   // p >> 14 for 0 <= p < 2^31, without a shift loop
+{
+    const uint32_t u = (uint32_t)p;
+    return (int32_t)(((u >> 16) << 2) | ((uint16_t)u >> 14));
+}
+
+// a * b + c * d for 16-bit signed operands (|a b + c d| < 2^31 here), exact. On the AVR inline:
+// four hardware multiplies per product (Atmel AVR201's signed 16 x 16 -> 32, accumulated), about
+// a third of two __mulhisi3 calls; MULSU takes r16..r23 only, hence the "a" constraints.
+static inline int32_t mac2_s16(int16_t a, int16_t b, int16_t c, int16_t d)
+{
+#if defined(__AVR__)
+    int32_t r;
+    uint8_t z;
+    __asm__(
+        "clr  %[z]\n\t"
+        "muls %B[a], %B[b]\n\t"       // a*b: ah bh (signed) into bytes 2..3
+        "movw %C[r], r0\n\t"
+        "mul  %A[a], %A[b]\n\t"       // al bl (unsigned) into bytes 0..1
+        "movw %A[r], r0\n\t"
+        "mulsu %B[a], %A[b]\n\t"      // ah bl into bytes 1..3 (C = its sign: the extension)
+        "sbc  %D[r], %[z]\n\t"
+        "add  %B[r], r0\n\t"
+        "adc  %C[r], r1\n\t"
+        "adc  %D[r], %[z]\n\t"
+        "mulsu %B[b], %A[a]\n\t"      // bh al
+        "sbc  %D[r], %[z]\n\t"
+        "add  %B[r], r0\n\t"
+        "adc  %C[r], r1\n\t"
+        "adc  %D[r], %[z]\n\t"
+        "muls %B[c], %B[d]\n\t"       // + c*d, the same four partial products
+        "add  %C[r], r0\n\t"
+        "adc  %D[r], r1\n\t"
+        "mul  %A[c], %A[d]\n\t"
+        "add  %A[r], r0\n\t"
+        "adc  %B[r], r1\n\t"
+        "adc  %C[r], %[z]\n\t"
+        "adc  %D[r], %[z]\n\t"
+        "mulsu %B[c], %A[d]\n\t"
+        "sbc  %D[r], %[z]\n\t"
+        "add  %B[r], r0\n\t"
+        "adc  %C[r], r1\n\t"
+        "adc  %D[r], %[z]\n\t"
+        "mulsu %B[d], %A[c]\n\t"
+        "sbc  %D[r], %[z]\n\t"
+        "add  %B[r], r0\n\t"
+        "adc  %C[r], r1\n\t"
+        "adc  %D[r], %[z]\n\t"
+        "clr  r1\n\t"
+        : [r] "=&r"(r), [z] "=&r"(z)
+        : [a] "a"(a), [b] "a"(b), [c] "a"(c), [d] "a"(d)
+        : "r0");
+    return r;
+#else
+    return (int32_t)a * b + (int32_t)c * d;
+#endif
+}
+
+int8_t Strategy::brake_sector_search(const Vfh &vfh, int32_t &best_out)
+{
+    static_assert(tables::BRAKE_ALLOWED_CM_S_LEN == params::STRATEGY_BRAKE_DISTANCE_CM,
+                  "BRAKE_ALLOWED_CM_S covers d = 0 .. brake_distance_cm - 1");
+    const uint16_t dist = (uint16_t)params::STRATEGY_BRAKE_DISTANCE_CM;
+    const int16_t vn = vn_cm_s, ve = ve_cm_s;
+    int8_t pick = -1;
+    int32_t best = 0;
+    int32_t p_min = 1L << 14;   // (best + 1) << 14: the least p with v > best
+    for (uint8_t k = 0; k < Vfh::K; k++) {
+        const uint16_t dk = (uint16_t)vfh.sector_near_cm[k];
+        if (dk >= dist)
+            continue;   // none (-1), or beyond the brake distance
+        // approach speed toward the sector centre (Q14 unit vector from the generated table, the
+        // values of trig.cos_q14/sin_q14)
+        const int16_t c = (int16_t)pgm_read_word(&tables::VFH_SECTOR_COS_Q14[k]);
+        const int16_t s = (int16_t)pgm_read_word(&tables::VFH_SECTOR_SIN_Q14[k]);
+        const int32_t p = mac2_s16(vn, c, ve, s);
+        if (p < p_min)
+            continue;   // v <= best, and allowed >= 0: no excess beyond best
+        const int32_t v = shr14_pos(p);
+        const int32_t allowed = (int32_t)pgm_read_word(&tables::BRAKE_ALLOWED_CM_S[dk]);
+        if (v - allowed <= best)
+            continue;
+        best = v - allowed;
+        p_min = (int32_t)((uint32_t)(best + 1) << 14);   // best < 65535: below 2^31
+        pick = (int8_t)k;
+        approach_cm_s = v;
+        allowed_cm_s = allowed;
+    }
+    best_out = best;
+    return pick;
+}
 
 void Strategy::lean(const Vfh &vfh, int32_t yaw_cdeg)
 {
+    brake_sector = -1;
+    approach_cm_s = allowed_cm_s = 0;
     const int32_t dist = params::STRATEGY_BRAKE_DISTANCE_CM;
     const int32_t d = vfh.near_cm;
     if (!dist || !params::STRATEGY_BRAKE_MAX_DEG || d < 0 || d >= dist)
         return;
     const int32_t width = tables::VFH_SECTOR_CDEG;
-    const int32_t bearing = vfh.near_sector * width + width / 2;
+    int32_t bearing;
     int32_t ln;
     if (params::STRATEGY_BRAKE_MODE == params::STRATEGY_BRAKE_MODE_VELOCITY && vel_valid) {
-        // approach speed toward the cell (Q14 unit vector) against sqrt(2 a (d - stop)); '>>' on a
-        // negative int32 is arithmetic in GCC (sign-extending: floor, as Python's >>)
-        const int32_t v = ((int32_t)vn_cm_s * cos_q14(bearing) + (int32_t)ve_cm_s * sin_q14(bearing)) >> 14;
-        const int32_t room = d - params::STRATEGY_BRAKE_STOP_CM;
-        const int32_t allowed = room > 0 ? (int32_t)isqrt_u32((uint32_t)(2 * params::STRATEGY_BRAKE_ACCEL_CM_S2 * room)) : 0;
-        approach_cm_s = v;
-        allowed_cm_s = allowed;
-        if (v <= allowed)
+        int32_t best;
+        SMARK(130);
+        const int8_t k = brake_sector_search(vfh, best);
+        SMARK(131);
+        brake_sector = k;
+        if (k < 0)
             return;
-        ln = (v - allowed) * params::STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S;
+        bearing = k * width + width / 2;
+        ln = best * params::STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S;
         const int32_t top = params::STRATEGY_BRAKE_MAX_DEG * 100;
         if (ln > top)
             ln = top;
     } else {
+        bearing = vfh.near_sector * width + width / 2;
         // max_deg * 100 * (dist - d) <= 9000 * 1000 fits 24 bits: a cheaper division
         const uint16_t divisor = (uint16_t)(dist ? dist : 1);   // dist > 0 here; keeps a 0 setting from a warning
         ln = (int32_t)((rc_u24)(uint16_t)(params::STRATEGY_BRAKE_MAX_DEG * 100) * (uint16_t)(dist - d) / divisor);

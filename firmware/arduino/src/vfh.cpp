@@ -26,7 +26,15 @@ void Vfh::init()
     direction_cdeg = VFH_HOVER;
     near_cm = -1;
     near_sector = -1;
+    for (uint8_t k = 0; k < K; k++)
+        sector_near_cm[k] = -1;
     density = smooth;
+}
+
+// distance of a nearest certain cell of weight w: d_max - w / b (Vfh._near), -1 for none (w = 0)
+static inline int16_t near_cm_of(uint16_t w)
+{
+    return w ? (int16_t)(VFH_D_MAX_CM - w / VFH_WEIGHT_B) : (int16_t)-1;
 }
 
 int32_t Vfh::step(const uint8_t *cert, int32_t target_cdeg, int32_t heading_cdeg)
@@ -68,7 +76,10 @@ typedef uint32_t acc24_t;
 // run's length. Integer sums in any order, modulo 2^24 (or 2^32), are exact: every true sum
 // fits (the generator's bound VFH_ENL_SUM_MAX). Cells are walked in index order (VFH_ENL_REC:
 // runs of consecutive cells, see tools/gen_tables_cpp.py), so the nearest certain cell is the
-// Python's (largest weight with c >= near_cert_min, the first such in index order).
+// Python's (largest weight with c >= near_cert_min, the first such in index order). Each record
+// also names the cell's own sector: per sector the largest such weight (sector_near_w, for
+// sector_near_cm). A cell can only be the grid's nearest if it raised its sector's, so the
+// grid-wide test runs only then (nw is the largest of the per-sector weights).
 #if TABLES_VFH_ENL_ACC24
 typedef acc24_t enl_acc_t;
 static_assert(VFH_ENL_SUM_MAX < (1UL << 24), "an enlarged sector sum must fit 24 bits");
@@ -81,10 +92,11 @@ static constexpr uint8_t ENL_WRAP = 0x80;
 #if defined(__AVR__) && TABLES_VFH_ENL_ACC24
 // The record walk, hand-written. Per run: X = cert + start; per cell: its certainty (ld X+); an
 // empty cell skips its record; otherwise m = c^2 w (24 bit, two 8x8 multiplies) goes into the
-// 3-byte difference entries, and the nearest certain cell is tracked by its cert address. X is
-// borrowed for the entries (saved in xs). Out of line: it wants the whole register file.
-static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc, uint16_t *near_w,
-                                               const uint8_t **near_x)
+// 3-byte difference entries; a cell with c >= near_cert_min raises its sector's entry of snw
+// (16 bit) when heavier, and then the nearest certain cell, tracked by its cert address. X is
+// borrowed for those entries (saved in xs). Out of line: it wants the whole register file.
+static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc, uint16_t *snw,
+                                               uint16_t *near_w, const uint8_t **near_x)
 {
     const uint8_t *z = VFH_ENL_REC;
     uint16_t nw = 0;
@@ -102,19 +114,31 @@ static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc
         "2:  ld   %[v], X+\n\t"                   // a cell
         "    tst  %[v]\n\t"
         "    brne 3f\n\t"
-        "    adiw r30, 4\n\t"                     // empty: skip its record
+        "    adiw r30, 5\n\t"                     // empty: skip its record
         "    dec  %[n]\n\t"
         "    brne 2b\n\t"
         "    rjmp 7f\n\t"
         "3:  lpm  %A[w], Z+\n\t"                  // weight
         "    lpm  %B[w], Z+\n\t"
-        "    cpi  %[v], %[nmin]\n\t"              // nearest certain cell: w > nw (strict)
+        "    lpm  %[s], Z+\n\t"                   // 2 x own sector
+        "    movw %[xs], r26\n\t"                 // X (cert address + 1) kept: X is free till the next cell
+        "    cpi  %[v], %[nmin]\n\t"              // a certain cell:
         "    brlo 4f\n\t"
-        "    cp   %A[nw], %A[w]\n\t"
+        "    movw r26, %[snw]\n\t"                // its sector's nearest: w > snw[own] (strict)
+        "    add  r26, %[s]\n\t"
+        "    adc  r27, r1\n\t"
+        "    ld   %[t], X+\n\t"
+        "    ld   %[m0], X\n\t"
+        "    cp   %[t], %A[w]\n\t"
+        "    cpc  %[m0], %B[w]\n\t"
+        "    brsh 4f\n\t"
+        "    st   X, %B[w]\n\t"
+        "    st   -X, %A[w]\n\t"
+        "    cp   %A[nw], %A[w]\n\t"              // then the grid's nearest: w > nw (strict)
         "    cpc  %B[nw], %B[w]\n\t"
         "    brsh 4f\n\t"
         "    movw %[nw], %[w]\n\t"
-        "    movw %[nx], r26\n\t"                 // cert address + 1
+        "    movw %[nx], %[xs]\n\t"               // cert address + 1
         "4:  mul  %[v], %[v]\n\t"                 // c^2 <= 225
         "    mov  %[v], r0\n\t"
         "    mul  %[v], %B[w]\n\t"
@@ -125,7 +149,6 @@ static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc
         "    add  %[m1], r1\n\t"
         "    clr  r1\n\t"
         "    adc  %[m2], r1\n\t"                  // m = m2:m1:m0
-        "    movw %[xs], r26\n\t"
         "    lpm  %[s], Z+\n\t"                   // first sector: += m
         "    mov  %[t], %[s]\n\t"
         "    lsl  %[t]\n\t"
@@ -182,7 +205,7 @@ static void __attribute__((noinline)) enl_scan(const uint8_t *cert, uint8_t *acc
         : [z] "+z"(z), [nw] "+r"(nw), [nx] "+r"(nx), [runs] "+r"(runs), [w] "=&r"(w), [xs] "=&r"(xs),
           [v] "=&d"(v), [t] "=&r"(t), [s] "=&d"(s), [n] "=&r"(n), [m0] "=&r"(m0), [m1] "=&r"(m1),
           [m2] "=&r"(m2)
-        : [cert] "r"(cert), [acc] "r"(acc), [nmin] "M"(params::VFH_NEAR_CERT_MIN)
+        : [cert] "r"(cert), [acc] "r"(acc), [snw] "r"(snw), [nmin] "M"(params::VFH_NEAR_CERT_MIN)
         : "r0", "r26", "r27", "memory");
     *near_w = nw;
     *near_x = nx;
@@ -194,14 +217,18 @@ void Vfh::histogram(const uint8_t *cert)
     uint8_t acc[3 * (K + 1)];
     for (uint8_t k = 0; k < sizeof(acc); k++)
         acc[k] = 0;
+    uint16_t snw[K];
+    for (uint8_t k = 0; k < K; k++)
+        snw[k] = 0;
     uint16_t nw = 0;
     const uint8_t *nx = nullptr;
-    enl_scan(cert, acc, &nw, &nx);
+    enl_scan(cert, acc, snw, &nw, &nx);
     const __uint24 *d = (const __uint24 *)acc;   // prefix sums = hist, modulo 2^24
     __uint24 run = 0;
     for (uint8_t k = 0; k < K; k++) {
         run += d[k];
         hist[k] = (int32_t)(uint32_t)run;
+        sector_near_cm[k] = near_cm_of(snw[k]);
     }
     if (!nx) {
         near_cm = -1;
@@ -223,30 +250,39 @@ static inline enl_acc_t mul_c2w(uint8_t c2, uint16_t w)
 void Vfh::histogram(const uint8_t *cert)
 {
     enl_acc_t d[K + 1];
+    uint16_t snw[K];
     for (uint8_t k = 0; k <= K; k++)
         d[k] = 0;
+    for (uint8_t k = 0; k < K; k++)
+        snw[k] = 0;
     uint16_t nw = 0;
     int16_t ni = -1;
     const uint8_t *r = VFH_ENL_REC;
     for (uint8_t run = 0; run < VFH_ENL_RUNS; run++) {
         uint16_t i = pgm_read_word(r);
         uint8_t n = pgm_read_byte(r + 2);
-        for (r += 3; n; n--, i++, r += 4) {
+        for (r += 3; n; n--, i++, r += 5) {
             const uint8_t v = cert[i];
             if (!v)
                 continue;
             const uint16_t w = pgm_read_word(r);
             const enl_acc_t m = mul_c2w((uint8_t)(v * v), w);   // eq. 4.1
-            d[pgm_read_byte(r + 2)] += m;
-            uint8_t e = pgm_read_byte(r + 3);
+            d[pgm_read_byte(r + 3)] += m;
+            uint8_t e = pgm_read_byte(r + 4);
             if (e & ENL_WRAP) {
                 e &= (uint8_t)~ENL_WRAP;
                 d[0] += m;
             }
             d[e] -= m;
-            if (v >= params::VFH_NEAR_CERT_MIN && w > nw) {     // the nearest certain cell
-                nw = w;
-                ni = (int16_t)i;
+            if (v >= params::VFH_NEAR_CERT_MIN) {
+                uint16_t &sw = snw[pgm_read_byte(r + 2) >> 1];   // its own sector's nearest
+                if (w > sw) {
+                    sw = w;
+                    if (w > nw) {                                // the grid's nearest certain cell
+                        nw = w;
+                        ni = (int16_t)i;
+                    }
+                }
             }
         }
     }
@@ -254,6 +290,7 @@ void Vfh::histogram(const uint8_t *cert)
     for (uint8_t k = 0; k < K; k++) {
         run += d[k];
         hist[k] = (int32_t)(uint32_t)run;
+        sector_near_cm[k] = near_cm_of(snw[k]);
     }
     if (ni < 0) {
         near_cm = -1;
@@ -280,11 +317,13 @@ static inline acc24_t mul8x16(uint8_t a, uint16_t b)
 #if defined(__AVR__)
 // The whole eq. 4.1/4.4 scan, hand-written: eight cells are OR-ed per test (most of a typical grid
 // is empty), a non-empty group is walked cell by cell with one 3-byte PROGMEM record per cell
-// (weight, 3 x sector), m = c^2 w from two 8x8 multiplies is added to the sector's 24-bit sum,
-// and the nearest certain cell (largest weight with c >= near_cert_min, first in index order) is
-// tracked by its record address. Out of line: it wants the whole register file.
-static void __attribute__((noinline)) histogram_scan(const uint8_t *cert, uint8_t *acc, uint16_t *near_w,
-                                                     const uint8_t **near_rec)
+// (weight, 3 x sector), m = c^2 w from two 8x8 multiplies is added to the sector's 24-bit sum;
+// a cell with c >= near_cert_min raises its sector's nearest weight (16 bit, at the same 3-byte
+// offset in near3) when heavier, and only then can it be the nearest certain cell (largest weight
+// with c >= near_cert_min, first in index order), tracked by its cert address. Out of line: it
+// wants the whole register file.
+static void __attribute__((noinline)) histogram_scan(const uint8_t *cert, uint8_t *acc, uint8_t *near3,
+                                                     uint16_t *near_w, const uint8_t **near_x)
 {
     const uint8_t *x = cert;
     const uint8_t *z = VFH_CELL3;
@@ -314,14 +353,26 @@ static void __attribute__((noinline)) histogram_scan(const uint8_t *cert, uint8_
         "4:  lpm  %[w0], Z+\n\t"
         "    lpm  %[w1], Z+\n\t"
         "    lpm  %[off], Z+\n\t"
-        "    cpi  %[v], %[nmin]\n\t"               // nearest certain cell: w > nw (strict)
+        "    push r30\n\t"
+        "    push r31\n\t"
+        "    cpi  %[v], %[nmin]\n\t"               // a certain cell:
         "    brlo 5f\n\t"
-        "    cp   %A[nw], %[w0]\n\t"
+        "    movw r30, %[near3]\n\t"               // its sector's nearest: w > near[off] (strict)
+        "    add  r30, %[off]\n\t"
+        "    adc  r31, r1\n\t"
+        "    ld   %[t], Z\n\t"
+        "    cp   %[t], %[w0]\n\t"
+        "    ldd  %[t], Z+1\n\t"
+        "    cpc  %[t], %[w1]\n\t"
+        "    brsh 5f\n\t"
+        "    st   Z, %[w0]\n\t"
+        "    std  Z+1, %[w1]\n\t"
+        "    cp   %A[nw], %[w0]\n\t"               // then the grid's nearest: w > nw (strict)
         "    cpc  %B[nw], %[w1]\n\t"
         "    brsh 5f\n\t"
         "    mov  %A[nw], %[w0]\n\t"
         "    mov  %B[nw], %[w1]\n\t"
-        "    movw %[nz], r30\n\t"                  // record end: the cell is (nz - 3 - table) / 3
+        "    movw %[nz], %A[x]\n\t"                // cert address + 1
         "5:  mul  %[v], %[v]\n\t"                  // c^2 <= 225
         "    mov  %[t], r0\n\t"
         "    mul  %[t], %[w1]\n\t"                  // high part first: r1:r0 = c2 * w_hi
@@ -331,8 +382,6 @@ static void __attribute__((noinline)) histogram_scan(const uint8_t *cert, uint8_
         "    add  %[w1], r1\n\t"                    // product = v:w1:r0 (24 bit)
         "    clr  r1\n\t"
         "    adc  %[v], r1\n\t"
-        "    push r30\n\t"
-        "    push r31\n\t"
         "    movw r30, %[acc]\n\t"
         "    add  r30, %[off]\n\t"
         "    adc  r31, r1\n\t"
@@ -356,10 +405,10 @@ static void __attribute__((noinline)) histogram_scan(const uint8_t *cert, uint8_
         "9:\n\t"
         : [x] "+x"(x), [z] "+z"(z), [nw] "+r"(nw), [nz] "+r"(nz), [groups] "+r"(groups), [cnt] "=&d"(cnt),
           [v] "=&d"(v), [t] "=&r"(t), [w0] "=&r"(w0), [w1] "=&r"(w1), [off] "=&r"(off)
-        : [acc] "r"(acc), [nmin] "M"(params::VFH_NEAR_CERT_MIN)
+        : [acc] "r"(acc), [near3] "r"(near3), [nmin] "M"(params::VFH_NEAR_CERT_MIN)
         : "r0", "memory");
     *near_w = nw;
-    *near_rec = nz;
+    *near_x = nz;
 }
 #endif
 
@@ -367,26 +416,30 @@ void Vfh::histogram(const uint8_t *cert)
 {
 #if defined(__AVR__)
     static_assert(3 * (K - 1) < 256, "sector byte offsets fit 8 bits");
-    uint8_t acc[3 * K];
+    uint8_t acc[3 * K], near3[3 * K];   // near3: per sector a 16-bit weight at 3k (byte 3k+2 unused)
     for (uint8_t k = 0; k < 3 * K; k++)
-        acc[k] = 0;
+        acc[k] = near3[k] = 0;
     uint16_t nw = 0;
-    const uint8_t *nz = nullptr;
-    histogram_scan(cert, acc, &nw, &nz);
-    for (uint8_t k = 0; k < K; k++)
+    const uint8_t *nx = nullptr;
+    histogram_scan(cert, acc, near3, &nw, &nx);
+    for (uint8_t k = 0; k < K; k++) {
         hist[k] = (int32_t)((uint32_t)acc[3 * k] | ((uint32_t)acc[3 * k + 1] << 8) | ((uint32_t)acc[3 * k + 2] << 16));
-    if (!nz) {
+        sector_near_cm[k] = near_cm_of((uint16_t)(near3[3 * k] | (near3[3 * k + 1] << 8)));
+    }
+    if (!nx) {
         near_cm = -1;
         near_sector = -1;
     } else {
-        const uint16_t i = (uint16_t)(nz - 3 - VFH_CELL3) / 3;
         near_cm = (int16_t)(VFH_D_MAX_CM - nw / VFH_WEIGHT_B);
-        near_sector = (int8_t)pgm_read_byte(&VFH_SECTOR[i]);
+        near_sector = (int8_t)pgm_read_byte(&VFH_SECTOR[(uint16_t)(nx - 1 - cert)]);
     }
 #else
     acc24_t acc[K];
-    for (uint8_t k = 0; k < K; k++)
+    uint16_t snw[K];
+    for (uint8_t k = 0; k < K; k++) {
         acc[k] = 0;
+        snw[k] = 0;
+    }
     uint16_t nw = 0;
     int16_t ni = -1;
     const uint8_t *p = cert;
@@ -400,15 +453,21 @@ void Vfh::histogram(const uint8_t *cert)
                 continue;
             const uint16_t i = (uint16_t)(p + j - cert);
             const uint16_t w = pgm_read_word(&VFH_WEIGHT[i]);
-            acc[pgm_read_byte(&VFH_SECTOR[i])] += mul8x16((uint8_t)(v * v), w);   // eq. 4.1, 4.4
-            if (v >= params::VFH_NEAR_CERT_MIN && w > nw) {                     // the nearest certain cell
-                nw = w;
-                ni = (int16_t)i;
+            const uint8_t sec = pgm_read_byte(&VFH_SECTOR[i]);
+            acc[sec] += mul8x16((uint8_t)(v * v), w);   // eq. 4.1, 4.4
+            if (v >= params::VFH_NEAR_CERT_MIN && w > snw[sec]) {   // its sector's nearest certain cell
+                snw[sec] = w;
+                if (w > nw) {                                       // and the grid's
+                    nw = w;
+                    ni = (int16_t)i;
+                }
             }
         }
     }
-    for (uint8_t k = 0; k < K; k++)
+    for (uint8_t k = 0; k < K; k++) {
         hist[k] = (int32_t)acc[k];
+        sector_near_cm[k] = near_cm_of(snw[k]);
+    }
     if (ni < 0) {
         near_cm = -1;
         near_sector = -1;

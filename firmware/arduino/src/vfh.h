@@ -37,6 +37,9 @@ struct Vfh {
     const int32_t *density;        // the smoothed densities as integers (the strategy's speed control)
     int16_t near_cm;               // distance of the nearest cell with cert >= near_cert_min, -1: none
     int8_t near_sector;            // its sector, -1: none
+    // per sector: the distance of the nearest cell with cert >= near_cert_min whose own (eq. 4.3)
+    // sector it is, not enlarged; -1: none (Vfh.sector_near_cm: the velocity brake's proximity sectors)
+    int16_t sector_near_cm[K];
 
     void init();
     // cert: GLOBAL_SIZE^2 certainties; returns direction_cdeg (0..35999) or VFH_HOVER

@@ -11,10 +11,11 @@
 //   'v' vfh init -> (empty)
 //   'V' vfh step (GPIOR0 62 / 63 around it on the AVR): cert[576], target_cdeg i32, heading_cdeg i32
 //       -> direction i32, k_n i16, k_f i16,
-//       blocked, steer, wide_count, valley_count (u8), hist i32[24], smooth i32[24], free[24],
-//       near_cm i16, near_sector i8
-//   'H' vfh histogram only: cert[576] -> hist i32[24], near_cm i16, near_sector i8; on the AVR
-//       stamped with GPIOR0 60 / 61 around the call (its cycles, tools/avr_vfh_cycles.py)
+//       blocked, steer, wide_count, valley_count (u8), hist i32[K], smooth i32[K], free[K],
+//       near_cm i16, near_sector i8, sector_near_cm i16[K]
+//   'H' vfh histogram only: cert[576] -> hist i32[K], near_cm i16, near_sector i8,
+//       sector_near_cm i16[K]; on the AVR stamped with GPIOR0 60 / 61 around the call (its cycles,
+//       tools/avr_vfh_cycles.py)
 //   'F' fence set + paint: enabled u8, north_min, north_max, east_min, east_max, margin, x_cm, y_cm,
 //       origin_n, origin_e (i32), cert[576] -> set accepted u8, painted u16, enabled u8, cert[576]
 //       (the fence persists: a refused set keeps the one in force, as Fence.set's ValueError does)
@@ -30,7 +31,9 @@
 //   'S' strategy step on the runner's Vfh (its state after the last 'V'): pilot_us u16[4],
 //       yaw_cdeg i32, direction_cdeg i32, vn_cm_s i16, ve_cm_s i16, vel_valid u8 -> out_us u16[4],
 //       mode u8, lean_roll, lean_pitch, approach_cm_s, allowed_cm_s, slow_q8, error, roll,
-//       yaw_stick (i32)
+//       yaw_stick (i32), brake_sector i8; on the AVR stamped with GPIOR0 64 / 65 around the step
+//   'b' set the runner's Vfh proximity (what the strategy's lean-away reads): near_cm i16,
+//       near_sector i8, sector_near_cm i16[K] -> (empty)
 //   'I' isqrt: n u32[k] -> floor(sqrt(n)) u32[k]
 //   'W' the endpoint pipeline's GPS velocity: -> has_vel_fix u8, vel_fix_us u32, vel_n_cm_s i16,
 //       vel_e_cm_s i16, strategy vel_valid u8, vn_cm_s i16, ve_cm_s i16
@@ -234,6 +237,8 @@ int main()
             put_u16(p, (uint16_t)vfh.near_cm);
             p[2] = (uint8_t)vfh.near_sector;
             p += 3;
+            for (uint8_t k = 0; k < Vfh::K; k++, p += 2)
+                put_u16(p, (uint16_t)vfh.sector_near_cm[k]);
             reply_len = (uint16_t)(p - reply);
             break;
         }
@@ -270,7 +275,10 @@ int main()
                 put_u32(p, (uint32_t)vfh.hist[k]);
             put_u16(p, (uint16_t)vfh.near_cm);
             p[2] = (uint8_t)vfh.near_sector;
-            reply_len = (uint16_t)(p + 3 - reply);
+            p += 3;
+            for (uint8_t k = 0; k < Vfh::K; k++, p += 2)
+                put_u16(p, (uint16_t)vfh.sector_near_cm[k]);
+            reply_len = (uint16_t)(p - reply);
             break;
         }
         case 'R':
@@ -319,7 +327,17 @@ int main()
             strategy.vn_cm_s = (int16_t)get_u16(in_buf + 16);
             strategy.ve_cm_s = (int16_t)get_u16(in_buf + 18);
             strategy.vel_valid = in_buf[20] != 0;
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 64;
+            __asm volatile("" ::: "memory");
+#endif
             const uint8_t md = strategy.step(pilot, (int32_t)get_u32(in_buf + 8), vfh, (int32_t)get_u32(in_buf + 12));
+#if defined(__AVR__)
+            __asm volatile("" ::: "memory");
+            GPIOR0 = 65;
+            __asm volatile("" ::: "memory");
+#endif
             uint8_t *p = reply;
             for (uint8_t k = 0; k < 4; k++, p += 2)
                 put_u16(p, strategy.out_us[k]);
@@ -329,9 +347,16 @@ int main()
                                    strategy.roll_cdeg, strategy.yaw_stick_cdeg };
             for (uint8_t i = 0; i < 8; i++, p += 4)
                 put_u32(p, (uint32_t)v[i]);
+            *p++ = (uint8_t)strategy.brake_sector;
             reply_len = (uint16_t)(p - reply);
             break;
         }
+        case 'b':
+            vfh.near_cm = (int16_t)get_u16(in_buf);
+            vfh.near_sector = (int8_t)in_buf[2];
+            for (uint8_t k = 0; k < Vfh::K; k++)
+                vfh.sector_near_cm[k] = (int16_t)get_u16(in_buf + 3 + 2 * k);
+            break;
         case 'I':
             for (uint16_t i = 0; i + 4u <= n && i + 4u <= (uint16_t)sizeof(reply); i += 4)
                 put_u32(reply + i, isqrt_u32(get_u32(in_buf + i)));
