@@ -10,7 +10,8 @@
 #   vectors.elf / vectors_host    golden-vector runner (same source, AVR and host)
 #   bench.elf / bench_literal.elf cycle benchmark (GPIOR0 stamps) for tools/avr_bench.py
 #   bench_profile.elf             `make profile`: the benchmark with sub-stage marks (GPIOR0 100-104
-#                                 VFH phases, 110-112 global grid, 120-127 pipeline phases); run
+#                                 VFH phases, 110-112 global grid, 120-127 pipeline phases,
+#                                 130/131 the velocity brake's sector search); run
 #                                 build/simavr/avr_harness --marks - build/avr/bench_profile.elf
 #
 # A configuration variant (headers generated with other settings, never committed) is built from a
