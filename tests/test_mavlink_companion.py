@@ -15,7 +15,7 @@ from host.mavlink_link import mavlink2 as mv
 from shared_algos import protocol as P
 from shared_algos.obstacle_distance import SonarBins
 
-RANGES = [150, 0, 420, 200, 300, 500, 0, 0, 0, 250, 0]   # 420 > HC-SR04 max: sent as 401 (no echo)
+RANGES = [150, 0, 420, 200, 300, 250, 0, 0, 0, 250, 0]   # 420 > HC-SR04 max: sent as 401 (no echo)
 SENT_CM = [150, 401, 401, 200, 300, 500, 401, 401, 401, 250, 401]
 LAT, LON = 249681234, 1211945678
 OUT = (1300, 1600, 1450, 1700)
@@ -294,7 +294,8 @@ def test_main_end_to_end_with_the_real_pipeline(capsys):
     cmds = fake.received("COMMAND_LONG")
     assert {int(m.param1) for _, m in cmds} >= {30, 33, 65, 132}     # SET_MESSAGE_INTERVAL requests
     ovs = fake.received("RC_CHANNELS_OVERRIDE")
-    # obstacles 1.5-5 m ahead, switch on: the real pipeline steers or hovers, so it overrides
+    # obstacles 1.5-3 m ahead (the nose at 2.5 m), switch on: the real pipeline steers or hovers, so
+    # it overrides
     assert len([o for _, o in ovs if o.chan2_raw]) >= 10
     for _, o in ovs:
         assert values(o)[0] == 65535 and values(o)[4:] == [65535] * 4    # never throttle or the switch
