@@ -92,6 +92,11 @@ PRESETS = {
         # 4 m, so that 2.5 m/s can still stop (docs/design.md)
         "strategy.brake_mode": "velocity",
         "strategy.brake_distance_cm": 400,
+        # ... also while the pilot passes through: the velocity rule leans only when closing too
+        # fast, so it no longer costs the gaps the distance rule cost; it stops the side-swipes
+        # of pass-through (corridors 96 % against 82 %) and the head-on collisions at 2.5 m/s
+        # (4 % against 12.5 % of mixed worlds)
+        "strategy.lean_in_passthrough": True,
         "strategy.roll_blend": "add",
         "strategy.hover_yaw": "pilot",
     },
