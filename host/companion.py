@@ -27,6 +27,7 @@ import math
 import sys
 import time
 
+from host.imu_gps_sim import speed_course
 from host.mavlink_link import MavlinkLinkError, open_link, parse_url, mavlink2
 from shared_algos import imu as IMU
 from shared_algos import protocol as P
@@ -254,8 +255,7 @@ class Companion:
             if self.velocity is not None:
                 vn, ve = self.velocity
                 m.gps_vel_valid = 1
-                m.gps_speed_cm_s = min(0xFFFF, int(round(math.hypot(vn, ve))))
-                m.gps_course_cdeg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
+                m.gps_speed_cm_s, m.gps_course_cdeg = speed_course(vn / 100.0, ve / 100.0)
             else:
                 m.gps_vel_valid = 0
         else:

@@ -92,6 +92,13 @@ def ned_to_fix_e7(origin_lat_deg, origin_lon_deg, x_m, y_m):
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 
+def speed_course(vn_mps, ve_mps):
+    """Ground velocity (m/s north, east) -> (speed cm/s, course cdeg 0..35999), as a receiver
+    reports it (NMEA RMC speed and course over ground; the speed clipped to 16 bits)."""
+    speed = min(65535, int(round(math.hypot(vn_mps, ve_mps) * 100.0)))
+    return speed, int(round(math.degrees(math.atan2(ve_mps, vn_mps)) * 100.0)) % 36000
+
+
 class GpsSimSettings:
     def __init__(self, **kw):
         self.rate_hz = 5.0          # NEO-6M: 1-5 Hz
@@ -139,10 +146,7 @@ class GpsSim:
         self.error_m = (ex, ey)
         self.lat_e7, self.lon_e7 = ned_to_fix_e7(self.lat0, self.lon0, x_m + ex, y_m + ey)
         dv = self.rng.standard_normal(2) * s.vel_sigma_mps
-        vn = vn_mps + float(dv[0])
-        ve = ve_mps + float(dv[1])
-        self.speed_cm_s = min(65535, int(round(math.hypot(vn, ve) * 100.0)))
-        self.course_cdeg = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000
+        self.speed_cm_s, self.course_cdeg = speed_course(vn_mps + float(dv[0]), ve_mps + float(dv[1]))
         self.fix = P.GPS_FIX_3D
         self.seq = (self.seq + 1) & 0xFF
         self.next_fix_s += self.period_s

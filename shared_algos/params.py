@@ -64,7 +64,7 @@ PRESETS = {
         # against 82.75 % with wide = 3 (4 sectors)
         "vfh.profile": "vfh_plus",
         "vfh.smoothing_l": 0,
-        # enlargement r = 50 cm radius + 20 cm margin (thesis-free VFH+ default 30): with the
+        # enlargement r = 50 cm radius + 20 cm margin (the table's VFH+ default: 30): with the
         # velocity brake the margin no longer has to stand in for braking, and 4 m wall gaps seen
         # at an angle stay open. 400 mixed worlds at 1.5 m/s: 95.75 % against 94 % with 30 cm
         "vfh.safety_margin_cm": 20,
@@ -86,8 +86,8 @@ PRESETS = {
         # half the thesis's steering roll: in angle mode a held roll is a sideways acceleration
         # the board cannot measure (200 mixed worlds at 1.5 m/s: 0.5 % collisions, 10 deg: 5 %)
         "strategy.max_roll_deg": 5,
-        # the lean-away brakes on the GPS velocity toward the nearest certain cell (ArduPilot
-        # AC_Avoid's sqrt(2 a d) speed limit), not on distance alone: the distance rule leaned
+        # the lean-away brakes on the GPS velocity toward each proximity sector's nearest certain
+        # cell (ArduPilot AC_Avoid's sqrt(2 a d) speed limit), not on distance alone: the distance rule leaned
         # back from every gap edge within 2.5 m and kept the vehicle out of 4 m wall gaps. Within
         # 4 m, so that 2.5 m/s can still stop (docs/design.md)
         "strategy.brake_mode": "velocity",

@@ -62,12 +62,13 @@ PARAMS = (
           "Largest lean-away stick angle (eq. 4.7 degrees), reached at distance 0."),
     param("brake_mode", "", "distance", ("distance", "velocity"), None, "ArduPilot AC_Avoid / project", None,
           "Lean-away rule: 'distance' = lean grows as the nearest certain cell comes nearer; "
-          "'velocity' = lean only while the velocity toward it exceeds sqrt(2 a (d - stop)) "
+          "'velocity' = per VFH sector, lean only while the velocity toward its nearest certain cell "
+          "exceeds sqrt(2 a (d - stop)) "
           "(the GPS velocity of SENSOR; without a fresh one the distance rule is used)."),
     param("brake_accel_cm_s2", "cm/s^2", 150, 10, 1000, "project (ArduPilot AVOID_ACCEL_MAX)", None,
           "Velocity brake: the deceleration the allowed approach speed assumes."),
     param("brake_stop_cm", "cm", 90, 0, 500, "project", None,
-          "Velocity brake: distance to the nearest certain cell's centre at which the allowed "
+          "Velocity brake: distance to a sector's nearest certain cell's centre at which the allowed "
           "approach speed reaches 0 (vehicle radius + margin + half a cell)."),
     param("brake_gain_cdeg_per_cm_s", "cdeg/(cm/s)", 50, 1, 1000, "project", None,
           "Velocity brake: lean-away angle per cm/s of approach speed above the allowed one "

@@ -49,6 +49,14 @@ def run(where, recs):
     return V.run_host(recs) if where == "host" else V.run_avr(recs)
 
 
+def assert_bit_exact(where, recs, want, what):
+    """Run the records on ``where``; every reply must equal shared_algos' (``what`` names the stage)."""
+    got = [p for _op, p in run(where, recs)]
+    assert len(got) == len(want)
+    bad = [k for k in range(len(want)) if got[k] != want[k]]
+    assert bad == [], "%s from shared_algos at records %s" % (what, bad[:10])
+
+
 def f32(x):
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
@@ -83,10 +91,7 @@ def local_vectors(seed=1, n=300):
 @pytest.mark.parametrize("where", RUNNERS)
 def test_local_grid_bit_exact(built, where):
     recs, want = local_vectors()
-    got = [p for _op, p in run(where, recs)]
-    assert len(got) == len(want)
-    bad = [k for k in range(len(want)) if got[k] != want[k]]
-    assert bad == [], "local grid differs from shared_algos at vectors %s" % bad[:10]
+    assert_bit_exact(where, recs, want, "local grid differs")
     # the vectors exercise echoes, no-echo and invalid readings
     assert any(w[2:82] != bytes(80) for w in want) and any(w[0:2] != b"\0\0" for w in want)
 
@@ -332,10 +337,7 @@ def test_strategy_velocity_brake_bit_exact(built, where):
     s = CFG.strategy
     assert s.brake_mode == "velocity" and s.brake_distance_cm > 0   # the compiled configuration
     recs, want, cases = brake_vectors()
-    got = [p for _op, p in run(where, recs)]
-    assert len(got) == len(want)
-    bad = [k for k in range(len(want)) if got[k] != want[k]]
-    assert bad == [], "VFH + strategy differ from shared_algos at records %s" % bad[:10]
+    assert_bit_exact(where, recs, want, "VFH + strategy differ")
     # coverage: what the Python lean-away did in these vectors, seen from the nearest cell's sector
     # (the one the vectors aim the velocity at)
     seen = set()
@@ -497,16 +499,13 @@ def test_strategy_sector_brake_bit_exact(built, where):
     s = CFG.strategy
     assert s.brake_mode == "velocity" and s.brake_distance_cm > 0   # the compiled configuration
     recs, want, cases = sector_brake_vectors()
-    got = [p for _op, p in run(where, recs)]
-    assert len(got) == len(want)
-    bad = [k for k in range(len(want)) if got[k] != want[k]]
-    assert bad == [], "VFH + strategy differ from shared_algos at records %s" % bad[:10]
+    assert_bit_exact(where, recs, want, "VFH + strategy differ")
     # coverage: what the Python velocity brake did
     seen = set()
     top = s.brake_max_deg * 100
     for kind, valid, vn, ve, near_cm, near_k, snc, md, ks, v, allowed, lr, lp in cases:
         if md not in (P.MODE_HOVER, P.MODE_STEER):
-            continue   # no lean-away there (lean_in_passthrough off): brake_sector kept from before
+            continue   # only hover and steer are checked case by case (every record is compared above)
         if kind == 8:
             seen.add("empty grid")
         if not valid:
@@ -652,10 +651,7 @@ def synthetic_brake_vectors(seed=11, n=900):
 def test_strategy_brake_synthetic_proximity_bit_exact(built, where):
     s = CFG.strategy
     recs, want, cases = synthetic_brake_vectors()
-    got = [p for _op, p in run(where, recs)]
-    assert len(got) == len(want)
-    bad = [k for k in range(len(want)) if got[k] != want[k]]
-    assert bad == [], "strategy differs from shared_algos at records %s" % bad[:10]
+    assert_bit_exact(where, recs, want, "strategy differs")
     seen = set()
     for kind, valid, vn, ve, near_cm, near_k, snc, md, ks, v, allowed in cases:
         if md not in (P.MODE_HOVER, P.MODE_STEER) or not valid or not (0 <= near_cm < s.brake_distance_cm):
