@@ -156,6 +156,9 @@ def build_parser():
     p.add_argument("--mavlink-out", metavar="URL",
                    help="stream the vehicle over MAVLink, e.g. udpout:127.0.0.1:14550 (default none)")
     p.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (default none)")
+    p.add_argument("--board-mavlink-out", metavar="URL",
+                   help="forward the MAVLink the board itself sends on its TELEM UART to URL, e.g. "
+                        "udpout:127.0.0.1:14551 (targets with a TELEM port: micropython-flight; default none)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 sign the --mavlink-out and --tlog frames with this 32-byte key file "
                         "(mode 0600; default none: unsigned)")
@@ -217,10 +220,20 @@ def _signing_key(a):
 
 
 def _takes_faults(target):
-    """Faults act at a board's inputs: a target with a board (Target.answers_requests)."""
+    """Faults act at a board's inputs: a target with a board (Target.takes_faults, else
+    Target.answers_requests)."""
     from host.targets import TargetError, target_class
     try:
-        return target_class(target).answers_requests
+        cls = target_class(target)
+    except TargetError:
+        return True
+    return getattr(cls, "takes_faults", cls.answers_requests)
+
+
+def _has_telem(target):
+    from host.targets import TargetError, target_class
+    try:
+        return target_class(target).has_telem
     except TargetError:
         return True
 
@@ -253,6 +266,15 @@ def cmd_sim(a):
         return _fail("--target %s needs --port DEV (e.g. /dev/ttyACM0)" % a.target, EXIT_BAD_INPUT)
     if a.fault and not _takes_faults(a.target):
         return _fail("--fault needs a board: --target %s has none" % a.target, EXIT_BAD_INPUT)
+    if a.board_mavlink_out:
+        if not _has_telem(a.target):
+            return _fail("--board-mavlink-out needs a target whose board sends MAVLink on its TELEM UART "
+                         "(micropython-flight), not %s" % a.target, EXIT_BAD_INPUT)
+        from host.mavlink_link import parse_url
+        try:
+            parse_url(a.board_mavlink_out)
+        except ValueError as e:
+            return _fail("--board-mavlink-out: %s" % e, EXIT_BAD_INPUT)
     from host.sim import preflight_warnings
     before = preflight_warnings(world, VehicleSettings(**vehicle).radius_m)
     for w in before:
@@ -264,7 +286,8 @@ def cmd_sim(a):
                         board_overrides=overrides, keep_history=False, mavlink_out=a.mavlink_out, tlog=a.tlog,
                         vehicle=vehicle, pilot=pilot, preset=a.preset, fence=a.fence, signing_key=signing_key,
                         virtual_args=("--board", a.virtual_board) if a.virtual_board else (),
-                        reference=a.reference, faults=[f.text for f in a.fault or ()], warnings=before)
+                        reference=a.reference, faults=[f.text for f in a.fault or ()], warnings=before,
+                        board_mavlink_out=a.board_mavlink_out)
     except ValueError as e:
         return _fail(str(e), EXIT_BAD_INPUT)
     import math

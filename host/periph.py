@@ -401,28 +401,36 @@ def corrupt_bytes(data, rate_per_mille, rng):
 PPM_FRAME_US = 22500           # the standard 8-channel frame
 PPM_CHANNELS = 8
 PPM_PULSE_US = 400             # separator pulse (high); a channel = rising edge to rising edge
+PPM_SPIKE_US = 20              # a noise spike: a short pulse, or a short dip inside a separator pulse
 
 
 def ppm_frame(channels_us, t0_us, drop=-1, extra_us=0):
     """One PPM frame from ``t0_us``: [(t_us, level)], a high separator pulse of PPM_PULSE_US at
     every channel boundary (channel i = rising edge i to rising edge i+1) and the sync gap to
     PPM_FRAME_US. Glitches: ``drop`` = index of a rising edge (0..len) that is missing, and
-    ``extra_us`` > 0 adds a spurious pulse that far into the first channel. Returns (edges,
-    frame length in us)."""
+    ``extra_us`` > 0 adds a noise spike of PPM_SPIKE_US that far into the frame: a short pulse
+    (one rising edge too many), or, inside a separator pulse, a short dip (a rising edge
+    PPM_SPIKE_US after the dip). Returns (edges, frame length in us)."""
     rises = [t0_us]
     t = t0_us
     for w in channels_us:
         t += w
         rises.append(t)
-    if extra_us > 0:
-        rises.append(t0_us + extra_us)
-        rises.sort()
     if 0 <= drop < len(rises):
         rises.pop(drop)
     edges = []
     for r in rises:
         edges.append((r, 1))
         edges.append((r + PPM_PULSE_US, 0))
+    if extra_us > 0:
+        ts = t0_us + extra_us
+        inside = False
+        for r in rises:
+            if r <= ts < r + PPM_PULSE_US:
+                inside = True
+        edges.append((ts, 0 if inside else 1))
+        edges.append((ts + PPM_SPIKE_US, 1 if inside else 0))
+        edges.sort()
     length = PPM_FRAME_US
     if t - t0_us + 3000 > length:
         length = t - t0_us + 3000

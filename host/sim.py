@@ -47,7 +47,7 @@ class SimConfig:
                  reply_timeout_s=1.0, stall_timeout_s=3.0, board_overrides=None, keep_history=True,
                  vehicle=None, mavlink_out=None, tlog=None, max_steps=None, virtual_args=(),
                  pilot=None, preset="project", fence="world", signing_key=None, reference=False,
-                 faults=(), warnings=()):
+                 faults=(), warnings=(), board_mavlink_out=None):
         self.world = world
         self.target = target
         self.profile = profile
@@ -77,6 +77,7 @@ class SimConfig:
         self.reference = reference
         self.faults = tuple(faults)         # host.faults spellings, e.g. "sonar-dead:5@4" (parsed here)
         self.warnings = list(warnings)      # the caller's pre-flight warnings: they open metrics' list
+        self.board_mavlink_out = board_mavlink_out   # URL: the board's own TELEM MAVLink (has_telem targets)
         if fence not in FENCE_CHOICES:
             raise ValueError("--fence must be one of %s, got %r" % ("/".join(FENCE_CHOICES), fence))
         if not (1.0 <= rate_hz <= 200.0):
@@ -161,7 +162,8 @@ class Simulator:
         self.options = TargetOptions(port=cfg.port, baud=cfg.baud, reply_timeout_s=cfg.reply_timeout_s,
                                      stall_timeout_s=cfg.stall_timeout_s,
                                      link_error_rate=cfg.link_error_rate, seed=int(seeds[4]),
-                                     board_overrides=board, virtual_args=self._virtual_args())
+                                     board_overrides=board, virtual_args=self._virtual_args(),
+                                     board_mavlink_out=cfg.board_mavlink_out)
         self.progress = progress
         self.msg = _sensor_message()
         self.faults = FaultInjector(parse_faults(cfg.faults, self.sonars.count), self._fix_offset_e7)
@@ -173,6 +175,7 @@ class Simulator:
                                         "board_yaw_cdeg")}
         self.streamer = None
         self._held_frame = None   # a frame held back by frames-reorder
+        self._sample_every_sonar = _target_attr(cfg.target, "samples_every_sonar", False)
 
     def _fix_offset_e7(self, north_m, east_m):
         """(dlat_e7, dlon_e7) of a GPS offset at the world's origin."""
@@ -316,7 +319,10 @@ class Simulator:
         m = self.msg
         rc_us = self.ppm.transmit(self.pilot.sticks(st))
         lap("pilot")
-        fresh = self.sonars.step(self.world, st.x_m, st.y_m, st.yaw_rad, t_s * 1000.0)
+        if self._sample_every_sonar:
+            fresh = self.sonars.sample_all(self.world, st.x_m, st.y_m, st.yaw_rad, t_s * 1000.0)
+        else:
+            fresh = self.sonars.step(self.world, st.x_m, st.y_m, st.yaw_rad, t_s * 1000.0)
         lap("sonars")
         gyro, acc, mag = self.imu.sample(st)
         gps = self.gps
@@ -586,10 +592,15 @@ def preflight_warnings(world, body_radius_m):
 def _takes_settings(name):
     """Does the host launch target ``name`` with its settings (Target.takes_settings)? An unknown
     target says no here; create_target names the problem when the run starts."""
+    return _target_attr(name, "takes_settings", False)
+
+
+def _target_attr(name, attr, default):
+    """A capability (class attribute) of target ``name``; ``default`` for an unknown target."""
     try:
-        return target_class(name).takes_settings
+        return getattr(target_class(name), attr)
     except TargetError:
-        return False
+        return default
 
 
 def run_sim(cfg, progress=None):

@@ -203,6 +203,20 @@ class SonarArray:
                 out[i] = max(int(min_cm), cm)
         return out
 
+    def sample_all(self, world, x_m, y_m, yaw_rad, t_ms):
+        """Range every sonar now, whatever the schedule (a target whose board fires its sonars on
+        its own schedule takes what each would measure at this step). Returns every fresh bit."""
+        for g in range(len(self.schedule.groups)):
+            for i, v in self.fire_group(world, g, x_m, y_m, yaw_rad).items():
+                self.range_cm[i] = v
+                self.last_fire_ms[i] = t_ms
+                self.fired_count[i] += 1
+                if v != RANGE_NO_ECHO:
+                    a = yaw_rad + self._bearing[i]
+                    self.hits.append((t_ms, i, x_m + v / 100.0 * math.cos(a), y_m + v / 100.0 * math.sin(a)))
+        self._t_prev_ms = t_ms
+        return (1 << self.count) - 1
+
     def step(self, world, x_m, y_m, yaw_rad, t_ms):
         """Fire every group whose slot ended since the previous call (pose at call time: the
         vehicle moves < 15 cm per slot). Returns the sonar_fresh bit mask; ``range_cm`` holds

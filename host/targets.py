@@ -45,7 +45,8 @@ BOARD_TO_HOST = (P.MSG_HELLO, P.MSG_COMMAND, P.MSG_TIMING, P.MSG_STATUS, P.MSG_E
                  P.MSG_FENCE_STATE)
 
 # name -> module that registers it when imported (plugins owned by other parts)
-PLUGIN_MODULES = {"avr-sim": "host.target_avr", "micropython-vm": "host.target_mpvm"}
+PLUGIN_MODULES = {"avr-sim": "host.target_avr", "micropython-vm": "host.target_mpvm",
+                  "micropython-flight": "host.target_mpflight"}
 
 
 class TargetError(RuntimeError):
@@ -59,7 +60,7 @@ class TargetTimeout(TargetError):
 class TargetOptions:
     def __init__(self, port=None, baud=115200, reply_timeout_s=1.0, stall_timeout_s=3.0,
                  open_timeout_s=10.0, link_error_rate=0.0, seed=0, board_overrides=None,
-                 virtual_args=()):
+                 virtual_args=(), board_mavlink_out=None):
         self.port = port                        # serial device path (serial target)
         self.baud = baud                        # bit/s
         self.reply_timeout_s = reply_timeout_s  # s: longest wait for one COMMAND
@@ -69,6 +70,7 @@ class TargetOptions:
         self.seed = seed
         self.board_overrides = board_overrides or {}   # shared_algos.params.Config overrides
         self.virtual_args = tuple(virtual_args)          # extra host.virtual_board arguments
+        self.board_mavlink_out = board_mavlink_out      # URL for the board's own TELEM bytes (has_telem)
 
 
 _REGISTRY = {}
@@ -162,6 +164,9 @@ class Target:
     #                            --preset, the site's declination); a real board keeps its own
     answers_requests = True    # it has a board that answers REQUEST (grid, status, timing)
     needs_port = False         # it needs --port DEV
+    samples_every_sonar = False  # True: the host ranges every sonar each step (the board's own
+    #                              schedule picks when to fire; host/target_mpflight.py)
+    has_telem = False          # it forwards the board's MAVLink TELEM bytes (--board-mavlink-out)
 
     def __init__(self, options):
         self.options = options

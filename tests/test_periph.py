@@ -64,7 +64,9 @@ def test_ppm_frame_8_channels_in_22_5_ms_and_glitches():
     assert [b - a for a, b in zip(rises, rises[1:])] == ch
     assert all(t1 - t0 == M.PPM_PULSE_US for (t0, l0), (t1, l1) in zip(edges[::2], edges[1::2]))
     assert len([1 for _t, lv in M.ppm_frame(ch, 0, drop=3)[0] if lv]) == 8
-    assert len([1 for _t, lv in M.ppm_frame(ch, 0, extra_us=700)[0] if lv]) == 10
+    assert len([1 for _t, lv in M.ppm_frame(ch, 0, extra_us=700)[0] if lv]) == 10   # a spike between pulses
+    dip = M.ppm_frame(ch, 0, extra_us=100)[0]                   # a dip inside the first separator pulse
+    assert dip[:4] == [(0, 1), (100, 0), (120, 1), (400, 0)]
 
 
 def test_servo_capture_in_us():

@@ -3,7 +3,8 @@
 It is the board as the firmware sees it, with just enough behaviour to run the real drivers:
 
 - ``Pin``: levels, IRQs (``_drive(level)`` fires the handler on a matching edge), a scripted
-  echo for ``time_pulse_us`` (``_script_pulse``), and a log of output edges with their times;
+  echo for ``time_pulse_us`` (``_script_pulse``), a log of output edges with their times, and a
+  hook on every output edge (``Pin._watch``: the peripheral models of host/pinboard.py);
 - ``I2C``: a bus of register-level fake devices (``I2C.attach(addr, device)``); a missing address
   raises ``OSError(ENODEV)`` like the real ports;
 - ``UART``: a byte pipe (``_inject`` bytes the far end sends, ``_take`` what the board wrote);
@@ -123,6 +124,7 @@ class Pin:
 
     _all = {}   # pin id -> last Pin made on it (tests reach pins through Pin.get(id))
     _EDGE_LOG = 8
+    _watch = None   # test side: called as _watch(pin, level) on every output edge (host/pinboard.py)
 
     def __init__(self, id, mode=-1, pull=-1, *, value=None):
         if isinstance(id, bool) or not isinstance(id, (int, str)):
@@ -159,6 +161,9 @@ class Pin:
             if len(self.edges) >= Pin._EDGE_LOG:
                 self.edges = self.edges[1:]
             self.edges.append((_clock.now_us if hasattr(_clock, "now_us") else 0, v))
+            self._level = v
+            if Pin._watch is not None:
+                Pin._watch(self, v)
         self._level = v
 
     def __call__(self, v=None):
@@ -247,9 +252,7 @@ class I2C:
         d = I2C._devices.get((self.id, addr)) or I2C._devices.get((None, addr))
         if d is None:
             if I2C.stall_when_absent and hasattr(_clock, "advance_us"):
-                _clock.advance_us(self.timeout)
-                self.stalled_us += self.timeout
-                raise OSError(_ETIMEDOUT)
+                raise OSError(_ETIMEDOUT)     # _held() charges the transfer's timeout
             raise OSError(_ENODEV)
         self.transactions += 1
         return d
@@ -257,16 +260,34 @@ class I2C:
     def scan(self):
         return sorted(set([a for (i, a) in I2C._devices if i is None or i == self.id]))
 
+    def _held(self, e):
+        # a device raising ETIMEDOUT held the bus (SDA low) for the whole transfer timeout
+        if e.args and e.args[0] == _ETIMEDOUT and hasattr(_clock, "advance_us"):
+            _clock.advance_us(self.timeout)
+            self.stalled_us += self.timeout
+
     def readfrom_mem_into(self, addr, memaddr, buf, *, addrsize=8):
-        data = self._dev(addr).read(memaddr, len(buf))
+        try:
+            data = self._dev(addr).read(memaddr, len(buf))
+        except OSError as e:
+            self._held(e)
+            raise
         for i in range(len(buf)):
             buf[i] = data[i]
 
     def readfrom_mem(self, addr, memaddr, nbytes, *, addrsize=8):
-        return bytes(self._dev(addr).read(memaddr, nbytes))
+        try:
+            return bytes(self._dev(addr).read(memaddr, nbytes))
+        except OSError as e:
+            self._held(e)
+            raise
 
     def writeto_mem(self, addr, memaddr, buf, *, addrsize=8):
-        self._dev(addr).write(memaddr, bytes(buf))
+        try:
+            self._dev(addr).write(memaddr, bytes(buf))
+        except OSError as e:
+            self._held(e)
+            raise
 
 
 # ----------------------------------------------------------------------------------------- UART
