@@ -173,9 +173,9 @@ def code_rev():
 
 
 @functools.lru_cache(maxsize=4096)
-def _world_facts(kind, seed):
-    from host.generator import content_label, generate, passage_width_m
-    w = generate(kind, seed)
+def _world_facts(w):
+    """(content label, passage width m) of a generated world."""
+    from host.generator import content_label, passage_width_m
     return content_label(w), passage_width_m(w)
 
 
@@ -196,7 +196,7 @@ def fly_job(job):
     except Exception as e:   # a crash is a result of the campaign, counted, not a lost flight
         m = {"success": False, "reached_goal": False, "collisions": 0, "end_reason": "exception",
              "failure": "%s: %s" % (type(e).__name__, e), "steps": 0}
-    content, passage = _world_facts(job["kind"], job["seed"])
+    content, passage = _world_facts(w)   # generate() is deterministic: the world just flown
     return _row(job, m, content, passage, time.monotonic() - t0)
 
 

@@ -18,6 +18,7 @@ import os
 
 import numpy as np
 
+from host import native
 from host.vehicle import VehicleSettings
 
 from host.world import World
@@ -349,9 +350,23 @@ def _room_grid(world, cell_m):
 
 
 def _reaches(grid, half_m):
-    """True if the cells with at least half_m of room connect the start to the goal circle."""
+    """True if the cells with at least half_m of room connect the start to the goal circle
+    (4-connected): by the C kernel sk_reaches where host.native has it, else by numpy."""
     room, goal, start = grid
     free = room >= half_m
+    k = native.kernels()
+    if k is not None and free.ndim == 2:
+        free_u8 = np.ascontiguousarray(free, dtype=np.uint8)    # held while C reads them
+        goal_u8 = np.ascontiguousarray(goal, dtype=np.uint8)
+        got = k.sk_reaches(free_u8.ctypes.data, goal_u8.ctypes.data, free.shape[0], free.shape[1],
+                           start[0] * free.shape[1] + start[1])
+        if got >= 0:
+            return bool(got)
+    return _reaches_numpy(free, goal, start)
+
+
+def _reaches_numpy(free, goal, start):
+    """_reaches by growing the reached cells one neighbour at a time (numpy)."""
     if not free[start]:
         return False
     reach = np.zeros_like(free)

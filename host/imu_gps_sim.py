@@ -21,6 +21,8 @@ import numpy as np
 from shared_algos import imu as IMU
 from shared_algos import protocol as P
 
+from host.draws import BlockDraws
+
 G_MPS2 = 9.80665
 EARTH_RADIUS_M = 6378137.0  # thesis eq. 3.25 uses 6378.137 km
 
@@ -61,6 +63,12 @@ class ImuSim:
                                    math.sin(inc)]) * s.field_ut
         self.flags = (s.gyro_fs_code | (s.accel_fs_code << P.IMU_ACCEL_FS_SHIFT)
                       | P.IMU_VALID | P.IMU_MAG_VALID)
+        # what sample() reads every call, as Python floats
+        self._gyro_bias = self.gyro_bias.tolist()
+        self._accel_bias = self.accel_bias.tolist()
+        self._mag_bias = self.mag_bias.tolist()
+        self._accel_sigma_g = math.hypot(s.accel_noise_g, self.vibration_g)
+        self._noise = BlockDraws(self.rng.standard_normal, 9)
 
     def sample(self, st):
         """Vehicle state -> (gyro_raw, accel_raw, mag_raw) chip-frame counts."""
@@ -69,19 +77,26 @@ class ImuSim:
         cp, sp = math.cos(st.pitch_rad), math.sin(st.pitch_rad)
         cy, sy = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
         # body -> NED rotation (ZYX); its transpose maps NED vectors into FRD
-        r = np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
-                      [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
-                      [-sp, sr * cp, cr * cp]])
-        n = self.rng.standard_normal(9)
-        d2r = math.pi / 180.0
-        gyro = (np.array([st.p_rad_s, st.q_rad_s, st.r_rad_s]) + self.gyro_bias
-                + n[0:3] * s.gyro_noise_dps * d2r)
-        f_ned = np.array([st.an_mps2, st.ae_mps2, -G_MPS2]) / G_MPS2   # specific force, g
-        acc = r.T @ f_ned + self.accel_bias + n[3:6] * math.hypot(s.accel_noise_g, self.vibration_g)
-        mag = r.T @ self.field_ned + self.mag_bias + n[6:9] * s.mag_noise_ut
+        rt = np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                       [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                       [-sp, sr * cp, cr * cp]]).T
+        n = self._noise.next()    # rng.standard_normal(9), a block at a time (host/draws.py)
+        # per axis, the operations numpy's element-wise sums made, on Python floats (the same
+        # roundings); the rotations stay numpy's matrix products
+        gb = self._gyro_bias
+        gyro = ((st.p_rad_s + gb[0]) + n[0] * s.gyro_noise_dps * (math.pi / 180.0),
+                (st.q_rad_s + gb[1]) + n[1] * s.gyro_noise_dps * (math.pi / 180.0),
+                (st.r_rad_s + gb[2]) + n[2] * s.gyro_noise_dps * (math.pi / 180.0))
+        f = (rt @ np.array([st.an_mps2 / G_MPS2, st.ae_mps2 / G_MPS2, -G_MPS2 / G_MPS2])).tolist()
+        m = (rt @ self.field_ned).tolist()
+        ab, mb = self._accel_bias, self._mag_bias
+        ka = self._accel_sigma_g
+        km = s.mag_noise_ut
         return (IMU.frd_to_raw_gyro(gyro[0], gyro[1], gyro[2], s.gyro_fs_code),
-                IMU.frd_to_raw_accel(acc[0], acc[1], acc[2], s.accel_fs_code),
-                IMU.frd_to_raw_mag(mag[0], mag[1], mag[2]))
+                IMU.frd_to_raw_accel((f[0] + ab[0]) + n[3] * ka, (f[1] + ab[1]) + n[4] * ka,
+                                     (f[2] + ab[2]) + n[5] * ka, s.accel_fs_code),
+                IMU.frd_to_raw_mag((m[0] + mb[0]) + n[6] * km, (m[1] + mb[1]) + n[7] * km,
+                                   (m[2] + mb[2]) + n[8] * km))
 
 
 def ned_to_fix_e7(origin_lat_deg, origin_lon_deg, x_m, y_m):

@@ -18,6 +18,8 @@ import numpy as np
 
 from shared_algos import rc
 
+from host.draws import BlockDraws
+
 DEG = math.pi / 180.0
 
 
@@ -95,12 +97,20 @@ class PpmLink:
     def __init__(self, jitter_us=1, rng=None):
         self.jitter_us = int(jitter_us)
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._jitter = None    # BlockDraws of the jitter, per frame width (one width per link)
 
     def transmit(self, rc_us):
         if self.jitter_us <= 0:
             return [int(v) for v in rc_us]
-        j = self.rng.integers(-self.jitter_us, self.jitter_us + 1, len(rc_us))
-        return [int(v) + int(d) if v else 0 for v, d in zip(rc_us, j)]
+        n = len(rc_us)
+        if self._jitter is None or self._jitter.width != n:
+            # the draws of rng.integers(-jitter, jitter + 1, n), a block of frames at a time
+            # (host/draws.py); a frame of another width starts a new block (the simulator's
+            # frames are all RC_CHANNELS wide)
+            lo, hi = -self.jitter_us, self.jitter_us + 1
+            self._jitter = BlockDraws(lambda count: self.rng.integers(lo, hi, count), n)
+        j = self._jitter.next()
+        return [int(v) + d if v else 0 for v, d in zip(rc_us, j)]
 
     def edges_us(self, rc_us, t0_us=0):
         """One PPM frame as rising-edge timestamps (us): a pulse starts every channel width,

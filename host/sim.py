@@ -147,7 +147,8 @@ class Simulator:
         state = VehicleState(w.start_x_m, w.start_y_m, math.radians(w.start_yaw_deg))
         self.vehicle = Multicopter(self.vs, state, reference=cfg.reference)
         ideal = cfg.profile == "ideal"
-        self.sonars = SonarArray(SonarSimSettings(cfg.profile), rng=np.random.default_rng(seeds[0]))
+        self.sonars = SonarArray(SonarSimSettings(cfg.profile), rng=np.random.default_rng(seeds[0]),
+                                 reference=cfg.reference)
         self.imu = ImuSim(rng=np.random.default_rng(seeds[1]), ideal=ideal)
         self.gps = GpsSim(w.origin_lat_deg, w.origin_lon_deg, GpsSimSettings(),
                           rng=np.random.default_rng(seeds[2]))

@@ -31,9 +31,12 @@ together) fire one after another, each group's slot lasting its slowest sonar's 
 (HC-SR04 60 ms, MB1240 100 ms), so every sonar's own cycle is the sum of the slots (>= 60 ms).
 A reading is delivered, fresh, in the first SENSOR frame at or after its slot's end.
 """
+import ctypes
 import math
 
 import numpy as np
+
+from host import native
 
 from shared_algos.sonar_layout import (DEFAULT_LAYOUT, RANGE_INVALID, RANGE_NO_ECHO, SonarLayout,
                                        firing_groups)
@@ -111,14 +114,15 @@ class SonarSchedule:
         """Firings whose slot ends in (t0_ms, t1_ms]: list of (fire_time_ms, group index)."""
         out = []
         c = self.cycle_ms
-        k0 = int(math.floor(t0_ms / c)) - 1
-        k1 = int(math.floor(t1_ms / c)) + 1
-        for k in range(k0, k1 + 1):
-            for g, (st, sl) in enumerate(self._slots):
-                start = k * c + st
-                end = start + sl
-                if start >= 0 and t0_ms < end <= t1_ms:
-                    out.append((start, g))
+        for g, (st, sl) in enumerate(self._slots):
+            # the first cycle whose slot g may end after t0_ms (one early: the division rounds),
+            # then every cycle whose slot g ends by t1_ms
+            k = max(0, int(math.floor((t0_ms - st - sl) / c)))
+            end = k * c + st + sl
+            while end <= t1_ms:
+                if t0_ms < end:
+                    out.append((end - sl, g))
+                end += c
         out.sort()
         return out
 
@@ -126,7 +130,7 @@ class SonarSchedule:
 class SonarArray:
     """Emulates the layout's sonars. ``read(world, x, y, yaw, t_ms)`` fires what is due."""
 
-    def __init__(self, settings=None, rows=DEFAULT_LAYOUT, rng=None):
+    def __init__(self, settings=None, rows=DEFAULT_LAYOUT, rng=None, reference=False):
         self.s = settings or SonarSimSettings()
         self.layout = SonarLayout(rows)
         self.schedule = SonarSchedule(self.layout, self.s.guard_deg)
@@ -165,9 +169,34 @@ class SonarArray:
         self.hits = []                          # (t_ms, sonar, x_m, y_m) of echoes, for plots
         self._t_prev_ms = -1e-9
         self.fired_count = [0] * n
+        # the C kernels (host.native), where they are built and the size law is off: the ray
+        # cast, and (with numpy's distributions) the noise and the faults; per group, its rays'
+        # angles, owners (the k-th sonar of the group) and limits, and its sonars' constants
+        self._kernels = None if (reference or self.s.size_law) else native.kernels()
+        self._c_readings = self._kernels is not None and hasattr(self._kernels, "sk_sonar_readings")
+        if self._kernels is not None:
+            self._c_groups = [self._c_group(g, ang, starts, ray_max) for g, (ang, _idx), starts, ray_max
+                              in zip(self.schedule.groups, self._group_rays, self._group_starts,
+                                     self._ray_max_cm)]
+            self._bitgen = self.rng.bit_generator.ctypes.bit_generator.value
 
-    def fire_group(self, world, g, x_m, y_m, yaw_rad):
-        """Fire group g from pose (x, y, yaw): {sonar index: range_cm} (wire encoding)."""
+    def _c_group(self, group, ang, starts, ray_max):
+        """One group's arrays for the C kernels: (arrays held, their addresses..., buffers)."""
+        owner = np.zeros(len(ang), dtype=np.intc)
+        for k, st in enumerate(starts):
+            owner[st:] = k
+        per_sonar = [[self._min_cm[i] for i in group], [self._max_cm[i] for i in group],
+                     [self._noise[i][0] for i in group], [self._noise[i][1] for i in group]]
+        arrays = [np.ascontiguousarray(ang, dtype=np.float64), owner,
+                  np.ascontiguousarray(ray_max, dtype=np.float64)] + [np.array(v, dtype=np.float64)
+                                                                      for v in per_sonar]
+        nearest = native.double_buffer(len(group))
+        readings = (ctypes.c_int * len(group))()
+        return (arrays, [a.ctypes.data for a in arrays], len(ang), nearest, ctypes.addressof(nearest),
+                readings, ctypes.addressof(readings), len(group))
+
+    def _nearest_cm(self, world, g, x_m, y_m, yaw_rad):
+        """Each sonar of group g's nearest echoing ray (cm; inf: none echoes), by numpy."""
         ang, idx = self._group_rays[g]
         a = ang + yaw_rad
         dirs = np.stack([np.cos(a), np.sin(a)], axis=1)
@@ -178,8 +207,38 @@ class SonarArray:
             echo &= ~(smooth & (cosi < self.cos_specular))
         if self.s.size_law:
             echo &= r_cm <= self._ray_max_cm[g] * _hit_fraction(world, x_m, y_m, dirs, r, smooth)
-        # each sonar's nearest echoing ray (inf: none echoes)
-        nearest_cm = np.minimum.reduceat(np.where(echo, r_cm, math.inf), self._group_starts[g]).tolist()
+        return np.minimum.reduceat(np.where(echo, r_cm, math.inf), self._group_starts[g]).tolist()
+
+    def _nearest_cm_native(self, world, g, x_m, y_m, yaw_rad):
+        """_nearest_cm by the C kernel sk_sonar_nearest: the same numbers, left in the group's
+        C buffer; returns the group's C record (see _c_group)."""
+        rec = self._c_groups[g]
+        _keep, addr, nrays, _nearest, nearest_addr, _r, _ra, nsonars = rec
+        max_m = self._group_max_m[g]
+        circ, nc, seg, seg_d, seg_n, ns = world.obstacles_within(x_m, y_m, max_m).c_arrays()
+        self._kernels.sk_sonar_nearest(x_m, y_m, yaw_rad, addr[0], addr[1], addr[2], nrays, max_m, circ, nc,
+                                       seg, seg_d, seg_n, ns, self.s.specular_incidence_deg < 90.0,
+                                       self.cos_specular, nearest_addr, nsonars)
+        return rec
+
+    def _fire_group_native(self, world, g, x_m, y_m, yaw_rad):
+        """fire_group by the C kernels: the ray cast and the readings, drawn from self.rng."""
+        _keep, addr, _n, _nearest, nearest_addr, readings, readings_addr, nsonars = \
+            self._nearest_cm_native(world, g, x_m, y_m, yaw_rad)
+        s = self.s
+        self._kernels.sk_sonar_readings(self._bitgen, nearest_addr, nsonars, addr[3], addr[4], addr[5],
+                                        addr[6], s.false_echo_prob, s.false_echo_cm, s.false_echo_sigma_cm,
+                                        s.dropout_prob, RANGE_NO_ECHO, readings_addr)
+        return dict(zip(self.schedule.groups[g], readings[:]))
+
+    def fire_group(self, world, g, x_m, y_m, yaw_rad):
+        """Fire group g from pose (x, y, yaw): {sonar index: range_cm} (wire encoding)."""
+        if self._c_readings:
+            return self._fire_group_native(world, g, x_m, y_m, yaw_rad)
+        if self._kernels is not None:
+            nearest_cm = self._nearest_cm_native(world, g, x_m, y_m, yaw_rad)[3][:]
+        else:
+            nearest_cm = self._nearest_cm(world, g, x_m, y_m, yaw_rad)
         out = {}
         rng = self.rng
         s = self.s

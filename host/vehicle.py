@@ -20,13 +20,18 @@ horizontal acceleration is the tilted thrust plus drag:
     drag = (linear_drag_per_s + quadratic_drag_per_m |v_air|) v_air   (v_air = v - wind)
 """
 import math
+import struct
+from array import array
 
 from shared_algos import rc
 from shared_algos.pid import FLAG_SATURATED, Pid, PidSettings, make_cascade
 
+from host import native
+
 G_MPS2 = 9.80665
 DEG = math.pi / 180.0
 STICK_MAPPINGS = ("pixhawk", "thesis")
+_FLY_STRUCT = struct.Struct("=%dd" % native.FLY_LEN)   # sk_fly's buffer (host/native.py)
 
 
 class VehicleSettings:
@@ -172,11 +177,13 @@ class AngleModeAutopilot:
 class Multicopter:
     """Vehicle dynamics. ``step(out_us, duration_s)`` flies the autopilot on the given PWM.
 
-    The autopilot's cascade runs inlined in the physics loop (``_fly_inlined``): the same
-    floating-point operations in the same order as ``shared_algos.pid.Pid.update``, so the
-    trajectory is bit-identical to ``_fly_reference``, which calls the ``Pid`` objects and is
-    what ``reference=True`` flies (tests/test_host_vehicle.py compares the two on recorded
-    sticks). Inputs the ``Pid`` would refuse (NaN/inf) fall back to the reference loop."""
+    The autopilot's cascade runs inlined in the physics loop: in C (``_fly_native``, the
+    kernel sk_fly of host/csrc/simkernel.c) where host.native has built it, else in Python
+    (``_fly_inlined``). Both compute the same floating-point operations in the same order as
+    ``shared_algos.pid.Pid.update``, so the trajectory is bit-identical to ``_fly_reference``,
+    which calls the ``Pid`` objects and is what ``reference=True`` flies (tests/test_host_vehicle.py
+    compares them on recorded sticks). Inputs the ``Pid`` would refuse (NaN/inf) fall back to
+    the reference loop."""
 
     def __init__(self, settings=None, state=None, pid_settings=None, calibration=None,
                  reference=False):
@@ -184,6 +191,9 @@ class Multicopter:
         self.state = state or VehicleState()
         self.autopilot = AngleModeAutopilot(self.s, pid_settings, calibration)
         self.reference = reference   # True: call the shared Pid objects every physics step
+        self._kernels = None if reference else native.kernels()
+        self._fly_buf = array("d", bytes(_FLY_STRUCT.size))   # sk_fly's buffer, reused
+        self._fly_addr = self._fly_buf.buffer_info()[0]
 
     def step(self, out_us, duration_s):
         """Fly ``duration_s`` on the PWM ``out_us``; the autopilot runs every physics step. A
@@ -197,9 +207,45 @@ class Multicopter:
         dt = self.s.physics_dt_s
         n = max(1, int(round(duration_s / dt)))
         dt = duration_s / n
-        if self.reference or not self._fly_inlined(n, dt):
+        if self.reference:
+            self._fly_reference(n, dt)
+        elif not (self._fly_native(n, dt) if self._kernels is not None else self._fly_inlined(n, dt)):
             self._fly_reference(n, dt)
         return self.state
+
+    def _fly_native(self, n, dt):
+        """``_fly_inlined`` in C (host.native's sk_fly): the same numbers; False, with nothing
+        changed, where only the ``Pid`` objects give the reference result."""
+        ap = self.autopilot
+        if not _inline_ready(ap, dt):
+            return False
+        s = self.s
+        st = self.state
+        pids = _cascade_pids(ap)
+        vals = []
+        for pid in pids:   # kp ki -kd lo hi i_lo i_hi | i_term last_measured | p_term d_term raw out
+            vals += (pid.kp, pid.ki, -pid.kd, pid.out_min, pid.out_max, pid._i_lo, pid._i_hi,
+                     pid.i_term, pid._last_measured, 0.0, 0.0, 0.0, 0.0)
+        t = st.torque
+        vals += (ap.roll_sp_rad, ap.pitch_sp_rad, ap.yaw_rate_sp_rad_s,
+                 dt / (s.motor_time_constant_s + dt), s.roll_pitch_accel_rad_s2, s.yaw_accel_rad_s2,
+                 s.rotor_damping_per_s, s.linear_drag_per_s, s.quadratic_drag_per_m, s.wind_n_mps,
+                 s.wind_e_mps,
+                 t[0], t[1], t[2], st.roll_rad, st.pitch_rad, st.yaw_rad, st.p_rad_s, st.q_rad_s,
+                 st.r_rad_s, st.x_m, st.y_m, st.vn_mps, st.ve_mps, 0.0, 0.0)
+        buf = self._fly_buf
+        _FLY_STRUCT.pack_into(buf, 0, *vals)
+        if not self._kernels.sk_fly(self._fly_addr, n, dt):
+            return False
+        out = buf.tolist()
+        o = 0
+        for pid in pids:
+            _store_pid(pid, out[o + 9], out[o + 7], out[o + 10], out[o + 11], out[o + 12], out[o + 8])
+            o += native.FLY_PID_LEN
+        _store_cascades(ap)
+        (t[0], t[1], t[2], st.roll_rad, st.pitch_rad, st.yaw_rad, st.p_rad_s, st.q_rad_s, st.r_rad_s,
+         st.x_m, st.y_m, st.vn_mps, st.ve_mps, st.an_mps2, st.ae_mps2) = out[native.FLY_ST:]
+        return True
 
     def _fly_reference(self, n, dt):
         """``n`` physics steps of ``dt`` s, the autopilot through its ``Pid`` objects."""
@@ -448,10 +494,7 @@ class Multicopter:
         _store_pid(pa, pa_p, pa_i, pa_d, pa_raw, pa_out, pa_m)
         _store_pid(pr, pr_p, pr_i, pr_d, pr_raw, pr_out, pr_m)
         _store_pid(yr, yr_p, yr_i, yr_d, yr_raw, yr_out, yr_m)
-        for cascade in (ap.roll, ap.pitch):
-            cascade.rate_setpoint = cascade.angle_pid.output
-            cascade.output = cascade.rate_pid.output
-            cascade.flags = cascade.angle_pid.flags | cascade.rate_pid.flags
+        _store_cascades(ap)
         st.torque[0], st.torque[1], st.torque[2] = t0, t1, t2
         st.roll_rad, st.pitch_rad, st.yaw_rad = roll, pitch, yaw
         st.p_rad_s, st.q_rad_s, st.r_rad_s = p, q, r
@@ -486,6 +529,14 @@ def _all_finite(*values):
 def _pid_constants(pid):
     """kp, ki, -kd, out_min, out_max and the I-term limits of a Pid, as Pid.update uses them."""
     return pid.kp, pid.ki, -pid.kd, pid.out_min, pid.out_max, pid._i_lo, pid._i_hi
+
+
+def _store_cascades(ap):
+    """The roll and pitch cascades' records, as their last update() would have left them."""
+    for cascade in (ap.roll, ap.pitch):
+        cascade.rate_setpoint = cascade.angle_pid.output
+        cascade.output = cascade.rate_pid.output
+        cascade.flags = cascade.angle_pid.flags | cascade.rate_pid.flags
 
 
 def _store_pid(pid, p_term, i_term, d_term, raw, out, measured):

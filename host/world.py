@@ -252,9 +252,14 @@ class World:
         at the hit (1 = head-on), and whether the hit surface is smooth (a polygon side). Cast
         against the obstacles within max_range_m of the point's cell of the index: the same
         result as against all of them."""
+        return _raycast(x_m, y_m, dirs, max_range_m, self.obstacles_within(x_m, y_m, max_range_m))
+
+    def obstacles_within(self, x_m, y_m, radius_m):
+        """The obstacle set ``raycast`` casts against from (x, y) out to radius_m: those within
+        it of the point's cell of the index, or every obstacle without the index."""
         if self._index is None:
-            return _raycast(x_m, y_m, dirs, max_range_m, self._everything)
-        return _raycast(x_m, y_m, dirs, max_range_m, self._index.within(x_m, y_m, max_range_m))
+            return self._everything
+        return self._index.within(x_m, y_m, radius_m)
 
     def use_index(self, enabled):
         """Answer the queries through the obstacle index (default) or, with False, over every
@@ -295,6 +300,18 @@ class _Obstacles:
         self.seg_n = seg_n
         self.polygons = [tuple((float(x), float(y)) for x, y in poly) for poly in polygons]
         self._rows()
+
+    def c_arrays(self):
+        """(circles, nc, segments, seg_d, seg_n, ns) for the C ray cast (host.native): the
+        arrays' addresses (C-contiguous float64, kept alive by this set) and their counts."""
+        got = getattr(self, "_c_arrays", None)
+        if got is None:
+            keep = [np.ascontiguousarray(a, dtype=np.float64)
+                    for a in (self.circles, self.segments, self.seg_d, self.seg_n)]
+            self._c_keep = keep
+            got = self._c_arrays = (keep[0].ctypes.data, len(keep[0]), keep[1].ctypes.data,
+                                    keep[2].ctypes.data, keep[3].ctypes.data, len(keep[1]))
+        return got
 
     def _rows(self):
         # the same numbers as Python tuples, for the pure-Python clearance

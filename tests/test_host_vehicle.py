@@ -7,6 +7,7 @@ import os
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from host import native
 from host.pilot import Pilot, PilotSettings
 from host.vehicle import G_MPS2, Multicopter, VehicleSettings, VehicleState
 from shared_algos import rc
@@ -14,7 +15,8 @@ from shared_algos.pid import Pid, PidSettings
 
 CAL = rc.RcCalibration()
 ANGLE_TOL_DEG = 0.5      # steady-state angle error of the cascade with the PX4-like gains
-# the inlined cascade does Pid.update's operations in Pid.update's order: no tolerance at all
+# the inlined cascade (C or Python) does Pid.update's operations in Pid.update's order: no
+# tolerance at all
 RECORDED_OUT_US = os.path.join(os.path.dirname(__file__), "data", "thesis_out_us.json")
 
 
@@ -101,10 +103,24 @@ def _snapshot(m):
     return repr(parts)
 
 
-def _fly_both(sticks, step_s=0.05, vehicle=None, pid_settings=None, tweak=None):
-    """Fly the inlined and the reference (Pid objects) vehicle on the same sticks; assert they
-    agree bit for bit after every step; return the inlined vehicle."""
-    fast = Multicopter(VehicleSettings(**(vehicle or {})), pid_settings=pid_settings)
+# the fast loops: the C kernel (host.native) and the Python one it stands in for
+LOOPS = ("native", "python")
+
+
+def _fast_vehicle(loop, settings, pid_settings):
+    m = Multicopter(settings, pid_settings=pid_settings)
+    if loop == "native":
+        if m._kernels is None:
+            pytest.fail("the C kernels are not available: %s" % native.build_error)
+    else:
+        m._kernels = None   # the Python loop
+    return m
+
+
+def _fly_both(sticks, step_s=0.05, vehicle=None, pid_settings=None, tweak=None, loop="native"):
+    """Fly the inlined (``loop``: C or Python) and the reference (Pid objects) vehicle on the
+    same sticks; assert they agree bit for bit after every step; return the inlined vehicle."""
+    fast = _fast_vehicle(loop, VehicleSettings(**(vehicle or {})), pid_settings)
     ref = Multicopter(VehicleSettings(**(vehicle or {})), pid_settings=pid_settings, reference=True)
     if tweak is not None:
         tweak(fast)
@@ -116,16 +132,17 @@ def _fly_both(sticks, step_s=0.05, vehicle=None, pid_settings=None, tweak=None):
     return fast
 
 
-def test_inlined_cascade_flies_the_recorded_thesis_sticks_bit_identically():
+@pytest.mark.parametrize("loop", LOOPS)
+def test_inlined_cascade_flies_the_recorded_thesis_sticks_bit_identically(loop):
     with open(RECORDED_OUT_US) as f:
         sticks = json.load(f)["out_us"]
-    m = _fly_both(sticks)
+    m = _fly_both(sticks, loop=loop)
     assert math.hypot(m.state.x_m, m.state.y_m) > 30.0    # it flew the thesis course
     # full-stick steps saturate the rate loops and stop their integrators (conditional
     # integration); a wind and the pixhawk mapping change every other branch
     bang = [[1508, 2000, 1000, 2000], [1508, 1000, 2000, 1000]] * 20
     _fly_both(bang + sticks[:200], vehicle={"wind_n_mps": 3.0, "wind_e_mps": -2.0,
-                                            "stick_mapping": "pixhawk"})
+                                            "stick_mapping": "pixhawk"}, loop=loop)
 
 
 def _angle_pid_with(kp, ki, kd, lo, hi):
@@ -135,9 +152,10 @@ def _angle_pid_with(kp, ki, kd, lo, hi):
 @settings(max_examples=25, deadline=None)
 @given(st.lists(st.tuples(st.integers(900, 2100), st.integers(900, 2100), st.integers(900, 2100)),
                 min_size=2, max_size=12),
-       st.floats(0.0, 3.0), st.floats(0.0, 0.05), st.floats(0.01, 0.13), st.floats(0.0, 1.0))
+       st.floats(0.0, 3.0), st.floats(0.0, 0.05), st.floats(0.01, 0.13), st.floats(0.0, 1.0),
+       st.sampled_from(LOOPS))
 def test_inlined_cascade_equals_the_pid_objects_for_any_gains_and_sticks(sticks, angle_i, angle_d,
-                                                                         step_s, rate_i):
+                                                                         step_s, rate_i, loop):
     ps = PidSettings(rp_rate_i=rate_i, yaw_rate_d=0.01)
 
     def angle_loops_with_i_and_d(m):
@@ -145,19 +163,21 @@ def test_inlined_cascade_equals_the_pid_objects_for_any_gains_and_sticks(sticks,
         for c in (m.autopilot.roll, m.autopilot.pitch):
             c.angle_pid = _angle_pid_with(5.0, angle_i, angle_d, -3.8, 3.8)
     _fly_both([[1508, a, b, c] for a, b, c in sticks], step_s=step_s, pid_settings=ps,
-              tweak=angle_loops_with_i_and_d)
+              tweak=angle_loops_with_i_and_d, loop=loop)
 
 
-def test_a_non_finite_state_falls_back_to_the_pid_objects():
+@pytest.mark.parametrize("loop", LOOPS)
+def test_a_non_finite_state_falls_back_to_the_pid_objects(loop):
     def tumbling(m):
         m.step([1508, 1600, 1500, 1500], 0.05)   # past the first update of every Pid
         m.state.q_rad_s = math.inf
-    m = _fly_both([[1508, 1600, 1400, 1500]] * 3, tweak=tumbling)
+    m = _fly_both([[1508, 1600, 1400, 1500]] * 3, tweak=tumbling, loop=loop)
     assert math.isnan(m.state.q_rad_s) and m.autopilot.pitch.rate_pid.flags != 0
-    fresh = Multicopter()
+    fresh = _fast_vehicle(loop, VehicleSettings(), None)
     fresh.step([1508, 1500, 1500, 1500], 0.05)
     fresh.state = VehicleState()
     fresh.state.roll_rad = math.nan
     before = _snapshot(fresh)
-    assert fresh._fly_inlined(12, 0.004) is False
+    fly_fast = fresh._fly_native if loop == "native" else fresh._fly_inlined
+    assert fly_fast(12, 0.004) is False
     assert _snapshot(fresh) == before                      # nothing stored

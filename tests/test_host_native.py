@@ -1,0 +1,117 @@
+"""host.native's C kernels and the simulator's other fast paths give the numbers of the code they
+stand in for, bit for bit: the sonar ray cast and readings (and the random stream they draw
+from), the generator's flood fill, block draws, and the sonar firing schedule. (The vehicle's
+kernel is checked in tests/test_host_vehicle.py.)"""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from host import generator as G
+from host import native
+from host.draws import BlockDraws
+from host.sonar_sim import SonarArray, SonarSchedule, SonarSimSettings
+from host.world import load_world
+from shared_algos.sonar_layout import DEFAULT_LAYOUT, SonarLayout
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    k = native.kernels()
+    if k is None:
+        pytest.fail("the C kernels are not available: %s" % native.build_error)
+    return k
+
+
+def _worlds():
+    return [load_world("thesis")] + [G.generate(kind, 1000 + i) for i, kind in enumerate(G.KINDS)]
+
+
+def _poses(world, n, seed):
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform(world.x_min - 2.0, world.x_max + 2.0, n)     # some outside the index's grid
+    ys = rng.uniform(world.y_min - 2.0, world.y_max + 2.0, n)
+    yaws = rng.uniform(-math.pi, math.pi, n)
+    return list(zip(xs.tolist(), ys.tolist(), yaws.tolist()))
+
+
+@pytest.mark.parametrize("profile", ["realistic", "ideal"])
+def test_c_sonars_read_and_draw_what_the_numpy_sonars_do(kernels, profile):
+    for w in _worlds():
+        fast = SonarArray(SonarSimSettings(profile), rng=np.random.default_rng(7))
+        ref = SonarArray(SonarSimSettings(profile), rng=np.random.default_rng(7), reference=True)
+        assert fast._c_readings and ref._kernels is None
+        for k, (x, y, yaw) in enumerate(_poses(w, 200, 11)):
+            g = k % len(fast.schedule.groups)
+            assert fast.fire_group(w, g, x, y, yaw) == ref.fire_group(w, g, x, y, yaw), (w.name, k)
+        # the same draws taken: both generators are left in the same state
+        assert fast.rng.bit_generator.state == ref.rng.bit_generator.state
+
+
+def test_c_ray_cast_finds_the_numpy_nearest_echo(kernels):
+    w = load_world("thesis")
+    fast = SonarArray(SonarSimSettings("realistic"))
+    ref = SonarArray(SonarSimSettings("realistic"), reference=True)
+    hits = 0
+    for k, (x, y, yaw) in enumerate(_poses(w, 400, 3)):
+        g = k % len(fast.schedule.groups)
+        got = fast._nearest_cm_native(w, g, x, y, yaw)[3][:]
+        want = ref._nearest_cm(w, g, x, y, yaw)
+        assert got == want, k
+        hits += sum(math.isfinite(v) for v in want)
+    assert hits > 50     # the poses do see obstacles (72 echoes from these 400)
+
+
+def test_c_flood_fill_agrees_with_the_numpy_one(kernels):
+    for w in _worlds():
+        grid = G._room_grid(w, G.CHECK_CELL_M)
+        room, goal, start = grid
+        answers = set()
+        for half_m in np.linspace(0.25, 8.0, 12):
+            got = G._reaches(grid, half_m)
+            assert got == G._reaches_numpy(room >= half_m, goal, start), (w.name, half_m)
+            answers.add(got)
+        assert answers == {True, False}, w.name   # both answers occur on every world
+
+
+def test_block_draws_are_the_per_call_draws():
+    for seed in range(5):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        rows = BlockDraws(a.standard_normal, 9, block=7)
+        assert [rows.next() for _ in range(50)] == [b.standard_normal(9).tolist() for _ in range(50)]
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        rows = BlockDraws(lambda n: a.integers(-1, 2, n), 8, block=5)
+        assert [rows.next() for _ in range(50)] == [b.integers(-1, 2, 8).tolist() for _ in range(50)]
+
+
+def _firings_oracle(slots, cycle_ms, t0_ms, t1_ms):
+    """Every (start, group) of the slots ending in (t0, t1], over all cycles that can hold one."""
+    out = []
+    for k in range(int(math.floor(t0_ms / cycle_ms)) - 1, int(math.floor(t1_ms / cycle_ms)) + 2):
+        for g, (st, sl) in enumerate(slots):
+            start = k * cycle_ms + st
+            if start >= 0 and t0_ms < start + sl <= t1_ms:
+                out.append((start, g))
+    return sorted(out)
+
+
+def test_firing_schedule_lists_every_slot_that_ends_in_the_interval():
+    sch = SonarSchedule(SonarLayout(DEFAULT_LAYOUT))
+    rng = np.random.default_rng(5)
+    t0 = -1e-9
+    for _ in range(3000):
+        t1 = t0 + float(rng.choice([0.0, 5.0, 33.3, 50.0, 100.0, 250.0, rng.uniform(0.0, 500.0)]))
+        assert sch.firings_between(t0, t1) == _firings_oracle(sch._slots, sch.cycle_ms, t0, t1), (t0, t1)
+        t0 = t1 if rng.random() < 0.9 else float(rng.uniform(-100.0, 1e6))
+
+
+def test_the_switch_turns_the_kernels_off():
+    code = "from host import native; print(native.kernels() is None, native.build_error)"
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       env=dict(os.environ, SONAR_AVOID_NATIVE="0"))
+    assert r.stdout.split() == ["True", "SONAR_AVOID_NATIVE=0"], r.stderr
