@@ -42,6 +42,7 @@ def campaign_options(a, speed_check):
         faults = parse_fault_list(a.faults) if a.faults else []
     except CampaignError as e:
         raise ValueError(str(e))
+    _check_pin_faults(faults, a.target)
     if a.scheduler and a.executor != "dask":
         raise ValueError("--scheduler needs --executor dask")
     if a.plots and not a.report:
@@ -55,6 +56,22 @@ def campaign_options(a, speed_check):
             raise ValueError(str(e))
     return {"speeds": speeds, "presets": presets, "sweeps": sweeps, "executor": a.executor,
             "scheduler": a.scheduler, "store": store, "faults": faults}
+
+
+def _check_pin_faults(faults, target):
+    """Electrical fault kinds (host.faults.PIN_KINDS) need a target that models the pins."""
+    from host.faults import PIN_KINDS
+    from host.targets import TargetError, target_class
+    pin = [f for f in faults if f.split("@")[0].split(":")[0] in PIN_KINDS]
+    if not pin:
+        return
+    try:
+        ok = target_class(target).pin_faults
+    except TargetError:
+        return       # an unknown target is named when the flights start
+    if not ok:
+        raise ValueError("--faults %s act at a board's pins: only a target that models them takes them "
+                         "(--target micropython-flight)" % ",".join(pin))
 
 
 def tuning_note(seed):

@@ -102,10 +102,10 @@ def build_cells(speeds, presets, sweeps=(), faults=(None,)):
 def parse_fault_list(text):
     """bench --faults: 'all' (host.faults.DEFAULT_FAULTS), or a comma list of kinds (each with its
     default arguments and timing) and full KIND[:ARGS]@START_S[+DURATION_S] spellings."""
-    from host.faults import DEFAULT_FAULTS, KINDS, FaultError, kinds_text, parse_fault
+    from host.faults import DEFAULT_FAULTS, DEFAULT_PIN_FAULTS, KINDS, FaultError, kinds_text, parse_fault
     if text.strip() == "all":
         return list(DEFAULT_FAULTS)
-    defaults = {d.split("@")[0].split(":")[0]: d for d in DEFAULT_FAULTS}
+    defaults = {d.split("@")[0].split(":")[0]: d for d in DEFAULT_FAULTS + DEFAULT_PIN_FAULTS}
     items = []
     for tok in text.split(","):
         tok = tok.strip()

@@ -26,6 +26,17 @@ act at the board's inputs, as the hardware would present them:
 | ``frames-duplicate:RATE`` | a frame is sent twice with probability RATE |
 | ``board-hang`` | the board receives nothing and sends nothing: its servo pulses stop, and the autopilot sees no RC (its own RC failsafe) |
 
+Electrical faults act at the pins, so only a target whose sensors are modelled there takes them
+(``Target.pin_faults``: ``micropython-flight``, host/periph.py):
+
+| kind | what the board's pins see |
+|---|---|
+| ``i2c-nack`` | the MPU-9250 does not acknowledge its address: every transfer OSError(ENODEV) |
+| ``i2c-stuck`` | SDA held low: every transfer runs to its timeout, OSError(ETIMEDOUT) |
+| ``mag-nack`` | the AK8963 does not acknowledge |
+| ``gps-noise:PM`` | each byte on the GPS UART gets a bit flipped with probability PM per mille |
+| ``ppm-drop`` / ``ppm-extra`` | one PPM frame in four misses a pulse / carries a noise spike 700 us in |
+
 Detection: each kind names the board's diagnostic bits (``protocol.FLAG_*``) or STATUS counters
 that show it; the flight's first step showing one of them after START_S is when the board flagged
 it. ``board-hang`` is detected by the autopilot's RC failsafe (host.vehicle), not by the board.
@@ -61,7 +72,16 @@ KINDS = {
     "frames-reorder": (("rate",), ("clock_fault",), (), "frames swapped with probability RATE"),
     "frames-duplicate": (("rate",), ("clock_fault",), (), "frames sent twice with probability RATE"),
     "board-hang": ((), (), (), "the board receives and sends nothing"),
+    "i2c-nack": ((), ("no_imu",), (), "the MPU-9250 does not acknowledge (pins)"),
+    "i2c-stuck": ((), ("no_imu",), (), "the I2C bus held low (pins)"),
+    "mag-nack": ((), ("mag_rejected",), (), "the AK8963 does not acknowledge (pins)"),
+    "gps-noise": (("pm",), ("no_gps",), (), "GPS UART bytes hit with probability PM/1000 (pins)"),
+    "ppm-drop": ((), (), (), "one PPM frame in four misses a pulse (pins)"),
+    "ppm-extra": ((), (), (), "one PPM frame in four has a noise spike (pins)"),
 }
+# the kinds that act at the pins (Target.pin_faults), and what host/pinboard.py's "elec" makes of each
+PIN_KINDS = {"i2c-nack": ("i2c", "nack"), "i2c-stuck": ("i2c", "stuck"), "mag-nack": ("i2c", "mag-nack"),
+             "gps-noise": ("gps_noise_pm", None), "ppm-drop": ("ppm", "drop"), "ppm-extra": ("ppm", "extra")}
 
 # what `bench --faults all` flies: each kind with these arguments, from 5 s for the rest of the
 # flight, except the RC loss (3 s) and the hung board (2 s), which end
@@ -69,6 +89,11 @@ DEFAULT_FAULTS = ("sonar-dead:5@5", "sonar-blind:4,5,6@5", "sonar-stuck:5:300@5"
                   "gps-loss@5", "gps-jump:20@5", "gps-far:300@5", "imu-nan@5", "imu-saturate@5",
                   "imu-invalid@5", "rc-loss@5+3", "frames-reorder:0.05@5", "frames-duplicate:0.05@5",
                   "board-hang@5+2")
+
+
+# the electrical kinds with their bench timing (bench --faults i2c-nack,... on a pin target; not in 'all',
+# which every target flies)
+DEFAULT_PIN_FAULTS = ("i2c-nack@5", "i2c-stuck@5", "mag-nack@5", "gps-noise:300@5", "ppm-drop@5", "ppm-extra@5")
 
 
 def kinds_text():
@@ -140,6 +165,8 @@ def parse_fault(text, n_sonars=11):
             args[name] = _number(v, "jump", text, -100000.0, 100000.0)
         elif name == "km":
             args[name] = _number(v, "distance", text, 0.0, 20000.0)
+        elif name == "pm":
+            args[name] = _number(v, "rate per mille", text, 0, 1000, True)
     start, dur = when, None
     if "+" in when:
         start, dur = when.split("+", 1)
@@ -166,6 +193,18 @@ class FaultInjector:
 
     def any_active(self, kinds, t_s):
         return any(f.kind in kinds and f.active(t_s) for f in self.faults)
+
+    def has_pin_faults(self):
+        return any(f.kind in PIN_KINDS for f in self.faults)
+
+    def electrical(self, t_s):
+        """The active electrical faults as host/pinboard.py's ``elec`` dict (empty: none)."""
+        out = {}
+        for f in self.faults:
+            if f.kind in PIN_KINDS and f.active(t_s):
+                key, value = PIN_KINDS[f.kind]
+                out[key] = f.args["pm"] if value is None else value
+        return out
 
     def apply_sensors(self, m, t_s):
         """Rewrite the SENSOR message m (host.sim's, already filled) for the active faults."""

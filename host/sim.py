@@ -28,7 +28,7 @@ from shared_algos.sonar_layout import RANGE_INVALID, RANGE_NO_ECHO
 
 from host import fast_crc
 from host.chatter import ChatterMeter
-from host.faults import FaultInjector, parse_faults
+from host.faults import PIN_KINDS, FaultInjector, parse_faults
 from host.imu_gps_sim import GpsSim, GpsSimSettings, ImuSim, ned_to_fix_e7
 from host.part_timer import PartTimer
 from host.pilot import Pilot, PilotSettings, PpmLink
@@ -177,6 +177,11 @@ class Simulator:
         self.streamer = None
         self._held_frame = None   # a frame held back by frames-reorder
         self._sample_every_sonar = _target_attr(cfg.target, "samples_every_sonar", False)
+        self._pin_faults = self.faults.has_pin_faults()
+        if self._pin_faults and not _target_attr(cfg.target, "pin_faults", False):
+            raise ValueError("--fault %s acts at a board's pins: only a target that models them takes it "
+                             "(--target micropython-flight)" % ", ".join(
+                                 f.text for f in self.faults.faults if f.kind in PIN_KINDS))
 
     def _fix_offset_e7(self, north_m, east_m):
         """(dlat_e7, dlon_e7) of a GPS offset at the world's origin."""
@@ -362,6 +367,8 @@ class Simulator:
             tally.out_us = [0, 0, 0, 0]
             tally.mode_counts["lost"] += 1
             return None, "lost"
+        if self._pin_faults:
+            target.set_electrical(self.faults.electrical(t_s))
         cmd = self._exchange_with_link_faults(target, frame, t_us, action)
         if cmd is not None:
             applied = cmd

@@ -47,6 +47,51 @@ def stimulus_of(m):
             "rc_us": list(m.rc_us), "rc_lost": 1 if m.rc_flags & P.RC_SIGNAL_LOST else 0}
 
 
+def telem_frames(chunks):
+    """pymavlink's decode of the board's TELEM bytes, [(board t_us, message)], and its count
+    of receive errors (bad CRC, bad length, unknown message)."""
+    from pymavlink.dialects.v20 import common as mavlink2
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    out = []
+    for t_us, data in chunks:
+        for m in mav.parse_buffer(data) or ():
+            if m.get_type() != "BAD_DATA":
+                out.append((t_us, m))
+    return out, mav.total_receive_errors
+
+
+def _rate_hz(times):
+    return round((len(times) - 1) * 1e6 / (times[-1] - times[0]), 3) if len(times) > 1 and times[-1] > times[0] else None
+
+
+def _median_rate_hz(times):
+    gaps = sorted(b - a for a, b in zip(times, times[1:]))
+    return round(1e6 / gaps[len(gaps) // 2], 3) if gaps and gaps[len(gaps) // 2] > 0 else None
+
+
+def telem_summary(chunks):
+    """What pymavlink makes of the flight's TELEM stream: frames, receive errors, sequence gaps,
+    and each message's rate in the board's time, first to last. A sonar's DISTANCE_SENSOR goes out
+    only while it has a reading, so its rate is the one while reporting (from the median
+    interval), given as the slowest and the fastest sonar's."""
+    frames, errors = telem_frames(chunks)
+    by = {}
+    gaps = 0
+    last = None
+    for t, m in frames:
+        key = m.get_type() if m.get_type() != "DISTANCE_SENSOR" else "DISTANCE_SENSOR.%d" % m.id
+        by.setdefault(key, []).append(t)
+        if last is not None and m.get_seq() != (last + 1) & 0xFF:
+            gaps += 1
+        last = m.get_seq()
+    rates = dict((k, _rate_hz(v)) for k, v in sorted(by.items()) if not k.startswith("DISTANCE_SENSOR."))
+    ds = [r for r in (_median_rate_hz(v) for k, v in by.items() if k.startswith("DISTANCE_SENSOR.")) if r is not None]
+    if ds:
+        rates["DISTANCE_SENSOR"] = [min(ds), max(ds)]
+    return {"frames": len(frames), "receive_errors": errors, "seq_gaps": gaps, "rate_hz": rates}
+
+
 class _InProcess:
     """PinBoard on CPython and the machine shim (tests)."""
 
@@ -144,6 +189,7 @@ class MicroPythonFlightTarget(Target):
     takes_faults = True          # the --fault kinds reach it through the peripheral models
     samples_every_sonar = True   # each step the host ranges every sonar, the firmware picks when
     has_telem = True             # --board-mavlink-out: the board's TELEM UART
+    pin_faults = True            # the electrical --fault kinds (host.faults.PIN_KINDS)
     runtime = "vm"
 
     def __init__(self, options):
@@ -157,6 +203,7 @@ class MicroPythonFlightTarget(Target):
         self.telem_bytes = 0
         self.mav = None
         self._last_us = None
+        self.elec = {}                 # active electrical faults (host/pinboard.py "elec")
         self.wall_s = 0.0              # wall time spent in the board (boot excluded)
         self.board_us = 0              # virtual time the board ran
 
@@ -177,6 +224,10 @@ class MicroPythonFlightTarget(Target):
                               "fence.north_min_cm": north_min_cm, "fence.north_max_cm": north_max_cm,
                               "fence.east_min_cm": east_min_cm, "fence.east_max_cm": east_max_cm})
         return None
+
+    def set_electrical(self, elec):
+        """The electrical faults (host.faults.PIN_KINDS) active from the next step on."""
+        self.elec = dict(elec)
 
     def boot(self, absent=()):
         r = self.side.request({"boot": {"settings": self.settings, "absent": list(absent),
@@ -212,7 +263,9 @@ class MicroPythonFlightTarget(Target):
         m = P.unpack_payload(P.MSG_SENSOR, sensor_frame[P.HEADER_LEN:-P.CRC_LEN])
         dt = 50000 if self._last_us is None else now_us - self._last_us
         self._last_us = now_us
-        o = self.step(stimulus_of(m), max(0, dt))
+        s = stimulus_of(m)
+        s["elec"] = self.elec
+        o = self.step(s, max(0, dt))
         c = self.board_command
         cmd = P.Message(P.MSG_COMMAND, t_us=m.t_us, out_us=list(o["pwm"]), mode=P.MODE_PASSTHROUGH,
                         direction_cdeg=P.DIRECTION_NONE, sector=P.SECTOR_NONE)
@@ -234,6 +287,8 @@ class MicroPythonFlightTarget(Target):
              "board_virtual_s": round(self.board_us / 1e6, 3)}
         if self.wall_s > 0:
             d["realtime_factor"] = round(self.board_us / 1e6 / self.wall_s, 4)
+        if self.telem:
+            d["telem"] = telem_summary(self.telem)
         return d
 
     def close(self):

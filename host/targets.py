@@ -167,6 +167,7 @@ class Target:
     samples_every_sonar = False  # True: the host ranges every sonar each step (the board's own
     #                              schedule picks when to fire; host/target_mpflight.py)
     has_telem = False          # it forwards the board's MAVLink TELEM bytes (--board-mavlink-out)
+    pin_faults = False         # it takes host.faults.PIN_KINDS (set_electrical): its sensors are modelled at the pins
 
     def __init__(self, options):
         self.options = options

@@ -6,7 +6,7 @@ from shared_algos import protocol as P
 from shared_algos.sonar_layout import RANGE_INVALID, RANGE_NO_ECHO
 
 from host.campaign import CampaignError, parse_fault_list
-from host.faults import DEFAULT_FAULTS, KINDS, FaultError, FaultInjector, parse_fault
+from host.faults import DEFAULT_FAULTS, DEFAULT_PIN_FAULTS, KINDS, PIN_KINDS, FaultError, FaultInjector, parse_fault
 
 
 def _msg():
@@ -45,7 +45,8 @@ def test_a_malformed_fault_is_one_line_naming_it_and_listing_the_kinds(bad, need
 
 def test_every_default_fault_parses_and_every_kind_has_one():
     kinds = {parse_fault(d).kind for d in DEFAULT_FAULTS}
-    assert kinds == set(KINDS)
+    pin = {parse_fault(d).kind for d in DEFAULT_PIN_FAULTS}
+    assert kinds == set(KINDS) - set(PIN_KINDS) and pin == set(PIN_KINDS)   # 'all': what every target takes
 
 
 def test_a_fault_acts_only_in_its_window():

@@ -158,7 +158,9 @@ def test_ppm_signal_lost_means_failsafe(board):
 # the --fault kinds of host/faults.py that act at a sensor, through the models (the frames-* kinds
 # have no frame link to act on here; sonar-blind and sonar-stuck take longer than this test flies)
 FAULTS = ("sonar-dead:5@2", "sonar-silent@2", "gps-loss@2", "gps-jump:20@2", "gps-far:300@2", "imu-nan@2",
-          "imu-saturate@2", "imu-invalid@2", "rc-loss@2+3", "board-hang@2+2")
+          "imu-saturate@2", "imu-invalid@2", "rc-loss@2+3", "board-hang@2+2",
+          # and the electrical ones (host.faults.PIN_KINDS) that show in COMMAND.flags
+          "i2c-nack@2", "i2c-stuck@2", "mag-nack@2", "gps-noise:300@2")
 
 
 def test_fault_kinds_reach_the_board_through_the_models(monkeypatch):
@@ -173,3 +175,18 @@ def test_fault_kinds_reach_the_board_through_the_models(monkeypatch):
         if fm["detected_s"] is None or fm["detect_delay_s"] > 3.0:
             late.append((f, fm["detect_delay_s"]))
     assert not late, "faults not flagged within 3 s: %r" % late
+
+
+def test_ppm_glitch_faults_never_lose_the_link_and_need_a_pin_target(monkeypatch):
+    from host import target_mpflight as T
+    from host.faults import FaultInjector, parse_faults
+    from host.sim import SimConfig, Simulator
+    monkeypatch.setattr(T.MicroPythonFlightTarget, "runtime", "cpython")
+    inj = FaultInjector(parse_faults(["ppm-drop@1", "gps-noise:7@0+2", "i2c-stuck@3"]), None)
+    assert inj.electrical(1.5) == {"ppm": "drop", "gps_noise_pm": 7} and inj.electrical(3) == {"ppm": "drop", "i2c": "stuck"}
+    for f in ("ppm-drop@1", "ppm-extra@1"):
+        m = Simulator(SimConfig(world="thesis", target="micropython-flight", seed=5, keep_history=False,
+                                faults=[f], max_steps=80)).run().metrics
+        assert m["end_reason"] == "max_steps" and m["modes"]["failsafe"] <= 1, (f, m["modes"])  # only the first step's
+    with pytest.raises(ValueError, match="acts at a board's pins"):
+        Simulator(SimConfig(world="thesis", target="inprocess", faults=["i2c-nack@1"]))
