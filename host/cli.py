@@ -158,7 +158,7 @@ def build_parser():
     p.add_argument("--tlog", metavar="FILE", help="write a MAVLink telemetry log (default none)")
     p.add_argument("--board-mavlink-out", metavar="URL",
                    help="forward the MAVLink the board itself sends on its TELEM UART to URL, e.g. "
-                        "udpout:127.0.0.1:14551 (targets with a TELEM port: micropython-flight; default none)")
+                        "udpout:127.0.0.1:14551 (targets with a TELEM port: avr-flight, micropython-flight; default none)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 sign the --mavlink-out and --tlog frames with this 32-byte key file "
                         "(mode 0600; default none: unsigned)")
@@ -269,7 +269,7 @@ def cmd_sim(a):
     if a.board_mavlink_out:
         if not _has_telem(a.target):
             return _fail("--board-mavlink-out needs a target whose board sends MAVLink on its TELEM UART "
-                         "(micropython-flight), not %s" % a.target, EXIT_BAD_INPUT)
+                         "(avr-flight, micropython-flight), not %s" % a.target, EXIT_BAD_INPUT)
         from host.mavlink_link import parse_url
         try:
             parse_url(a.board_mavlink_out)

@@ -46,7 +46,7 @@ BOARD_TO_HOST = (P.MSG_HELLO, P.MSG_COMMAND, P.MSG_TIMING, P.MSG_STATUS, P.MSG_E
 
 # name -> module that registers it when imported (plugins owned by other parts)
 PLUGIN_MODULES = {"avr-sim": "host.target_avr", "micropython-vm": "host.target_mpvm",
-                  "micropython-flight": "host.target_mpflight"}
+                  "micropython-flight": "host.target_mpflight", "avr-flight": "host.target_avr_flight"}
 
 
 class TargetError(RuntimeError):

@@ -15,10 +15,12 @@
 using namespace proto;
 
 static constexpr uint8_t N = tables::SONAR_COUNT;
-static constexpr uint16_t US_PER_CM = 58;   // HC-SR04 and MB1240 PW datasheets: 58 us per cm
+static constexpr uint16_t US_PER_CM = 58;   // HC-SR04 and XL-MaxSonar (MB1240) PW datasheets: 58 us per cm
+// One trigger pulse for both models: HC-SR04 >= 10 us; MB1240 RX held high > 20 us commands a reading
+static constexpr uint8_t TRIGGER_US = 25;
 
 // ---- sonars ------------------------------------------------------------------------------
-static volatile uint32_t echo_rise_us[N];
+static volatile uint16_t echo_rise_us[N];   // micros() of the rising edge, low 16 bits (pulses < 65 ms)
 static volatile uint16_t echo_width_us[N];
 static volatile uint16_t echo_done;          // bit i: a falling edge ended sonar i's pulse
 static volatile uint16_t echo_started;       // bit i: a rising edge was seen
@@ -28,7 +30,7 @@ static uint16_t fresh_bits;
 static uint8_t group;                        // the group firing now
 static uint32_t group_t0_ms;
 
-static inline void echo_edges(uint8_t changed, uint8_t level, uint8_t first, uint8_t count, uint32_t now)
+static inline void echo_edges(uint8_t changed, uint8_t level, uint8_t first, uint8_t count, uint16_t now)
 {
     for (uint8_t k = 0; k < count; k++) {
         const uint8_t bit = (uint8_t)(1 << k);
@@ -39,27 +41,55 @@ static inline void echo_edges(uint8_t changed, uint8_t level, uint8_t first, uin
             echo_rise_us[i] = now;
             echo_started |= (uint16_t)1 << i;
         } else if (echo_started & ((uint16_t)1 << i)) {
-            const uint32_t w = now - echo_rise_us[i];
-            echo_width_us[i] = w > 0xFFFF ? 0xFFFF : (uint16_t)w;
+            echo_width_us[i] = (uint16_t)(now - echo_rise_us[i]);
             echo_done |= (uint16_t)1 << i;
         }
     }
 }
 
-ISR(PCINT2_vect)   // PORTK: sonars 0..7
+// Both pin-change interrupts read both echo ports with one stamp: a group's echoes rise together
+// on PORTK and PORTB, and whichever interrupt runs first times them all (the other one, held
+// behind it, would stamp its port's rises ~20 us late: 0.4 cm).
+static void echo_pins_changed()
 {
-    const uint32_t now = micros();
-    const uint8_t v = PINK;
-    echo_edges(v ^ last_k, v, 0, pins::SONAR_ECHO_PORTK_COUNT, now);
-    last_k = v;
+    const uint16_t now = (uint16_t)micros();
+    const uint8_t k = PINK;                                             // sonars 0..7
+    const uint8_t b = (uint8_t)(PINB >> pins::SONAR_ECHO_PORTB_SHIFT);  // sonars 8..10
+    echo_edges(k ^ last_k, k, 0, pins::SONAR_ECHO_PORTK_COUNT, now);
+    echo_edges(b ^ last_b, b, pins::SONAR_ECHO_PORTK_COUNT, N - pins::SONAR_ECHO_PORTK_COUNT, now);
+    last_k = k;
+    last_b = b;
 }
 
-ISR(PCINT0_vect)   // PORTB bits 4..6: sonars 8..10
+ISR(PCINT2_vect) { echo_pins_changed(); }   // PORTK
+ISR(PCINT0_vect) { echo_pins_changed(); }   // PORTB bits 4..6
+
+// The group's triggers rise and fall together (one write per port, interrupts held off): their
+// echoes then rise together too and one pin-change interrupt stamps them all. With one
+// digitalWrite after another the rises came ~6 us apart, each interrupt (~15 us) delayed the next
+// one's stamp, and the last sonar of the group read up to 2 cm short.
+static constexpr uint8_t TRIG_PORTS = 3;   // the triggers' ports, at most (board_pins.h: PORTA, PORTC)
+
+static uint8_t trigger_masks(uint16_t sonar_mask, volatile uint8_t **out, uint8_t *bits)
 {
-    const uint32_t now = micros();
-    const uint8_t v = (uint8_t)(PINB >> pins::SONAR_ECHO_PORTB_SHIFT);
-    echo_edges(v ^ last_b, v, pins::SONAR_ECHO_PORTK_COUNT, N - pins::SONAR_ECHO_PORTK_COUNT, now);
-    last_b = v;
+    uint8_t n = 0;
+    for (uint8_t i = 0; i < N; i++) {
+        if (!(sonar_mask & ((uint16_t)1 << i)))
+            continue;
+        const uint8_t pin = pins::SONAR_TRIG_FIRST + i;
+        volatile uint8_t *reg = portOutputRegister(digitalPinToPort(pin));
+        uint8_t k = 0;
+        while (k < n && out[k] != reg)
+            k++;
+        if (k == n) {
+            if (n == TRIG_PORTS)
+                continue;   // not reached with board_pins.h
+            out[n] = reg;
+            bits[n++] = 0;
+        }
+        bits[k] |= digitalPinToBitMask(pin);
+    }
+    return n;
 }
 
 static void fire_group(uint8_t g)
@@ -68,17 +98,20 @@ static void fire_group(uint8_t g)
     for (uint8_t i = 0; i < N; i++)
         if (pgm_read_byte(&tables::SONAR_GROUP_OF[i]) == g)
             mask |= (uint16_t)1 << i;
+    volatile uint8_t *reg[TRIG_PORTS];
+    uint8_t bits[TRIG_PORTS];
+    const uint8_t n = trigger_masks(mask, reg, bits);
     noInterrupts();
     echo_done &= ~mask;
     echo_started &= ~mask;
+    for (uint8_t k = 0; k < n; k++)
+        *reg[k] |= bits[k];
     interrupts();
-    for (uint8_t i = 0; i < N; i++)
-        if (mask & ((uint16_t)1 << i))
-            digitalWrite(pins::SONAR_TRIG_FIRST + i, HIGH);
-    delayMicroseconds(12);   // HC-SR04: >= 10 us trigger pulse; MB1240: RX high >= 20 us starts a reading
-    for (uint8_t i = 0; i < N; i++)
-        if (mask & ((uint16_t)1 << i))
-            digitalWrite(pins::SONAR_TRIG_FIRST + i, LOW);
+    delayMicroseconds(TRIGGER_US);
+    noInterrupts();
+    for (uint8_t k = 0; k < n; k++)
+        *reg[k] &= (uint8_t)~bits[k];
+    interrupts();
 }
 
 static void collect_group(uint8_t g)
@@ -95,7 +128,7 @@ static void collect_group(uint8_t g)
             noInterrupts();
             const uint16_t w = echo_width_us[i];
             interrupts();
-            r = w / US_PER_CM;
+            r = (uint16_t)((w + US_PER_CM / 2) / US_PER_CM);   // nearest cm
             if (r > pgm_read_word(&tables::SONAR_MAX_CM[i]))
                 r = tables::RANGE_NO_ECHO;   // the HC-SR04's ~38 ms "nothing heard" pulse
         } else {
@@ -140,6 +173,9 @@ static void imu_begin()
 {
     Wire.begin();
     Wire.setClock(400000);
+    // a bus held low (a crashed slave) must not stop the loop: give up a transfer after 3 ms and
+    // reset the TWI; the read then fails and IMU_VALID stays clear (FLAG_NO_IMU)
+    Wire.setWireTimeout(3000, true);
     uint8_t who = 0;
     imu_ok = i2c_read(pins::MPU9250_ADDR, 0x75, &who, 1) && (who == 0x71 || who == 0x73);
     if (!imu_ok)

@@ -1,16 +1,17 @@
 #include "imu.h"
+#include "platform.h"
 
-// datasheet sensitivities (shared_algos.imu.GYRO_LSB_PER_DPS / ACCEL_LSB_PER_G)
-static const float GYRO_LSB_PER_DPS[4] = { 131.0f, 65.5f, 32.8f, 16.4f };
-static const float ACCEL_LSB_PER_G[4] = { 16384.0f, 8192.0f, 4096.0f, 2048.0f };
+// datasheet sensitivities (shared_algos.imu.GYRO_LSB_PER_DPS / ACCEL_LSB_PER_G), in flash
+static const float GYRO_LSB_PER_DPS[4] PROGMEM = { 131.0f, 65.5f, 32.8f, 16.4f };
+static const float ACCEL_LSB_PER_G[4] PROGMEM = { 16384.0f, 8192.0f, 4096.0f, 2048.0f };
 static const float DEG_TO_RAD_F = 3.14159265358979323846f / 180.0f;
 static const float MAG_UT_PER_LSB = 0.15f;
 static const int16_t MAG_MAX_COUNT = 32760;
 
 void ImuScaler::set_codes(uint8_t gyro_fs_code, uint8_t accel_fs_code)
 {
-    gyro_rad_s_per_lsb = DEG_TO_RAD_F / GYRO_LSB_PER_DPS[gyro_fs_code & 3];
-    accel_g_per_lsb = 1.0f / ACCEL_LSB_PER_G[accel_fs_code & 3];
+    gyro_rad_s_per_lsb = DEG_TO_RAD_F / pgm_read_float(&GYRO_LSB_PER_DPS[gyro_fs_code & 3]);
+    accel_g_per_lsb = 1.0f / pgm_read_float(&ACCEL_LSB_PER_G[accel_fs_code & 3]);
     flags = 0;
 }
 

@@ -60,6 +60,19 @@ static const uint32_t STEP_PERIOD_US = 50000;   // 20 Hz, the host simulator's c
 static uint32_t last_step_us;
 static proto::SensorMsg sensor;
 
+// Cycle stamps for the simulator (avrsim/flight_harness.c): GPIOR0 marks 200..204 publish the
+// address in GPIOR2:GPIOR1 of what a debugger would watch, 210 / 211 bracket each step. Three
+// I/O writes per mark, no SRAM; on a real board the registers are simply unused.
+enum : uint8_t { PROBE_RANGES = 200, PROBE_FRESH, PROBE_OUT_US, PROBE_MODE, PROBE_FLAGS,
+                 MARK_STEP_BEGIN = 210, MARK_STEP_END };
+
+static void probe_publish(uint8_t mark, const void *p)
+{
+    GPIOR1 = (uint8_t)(uintptr_t)p;
+    GPIOR2 = (uint8_t)((uintptr_t)p >> 8);
+    GPIOR0 = mark;
+}
+
 void setup()
 {
     Serial.begin(115200);   // telemetry link: PING/REQUEST answered, SENSOR frames ignored
@@ -72,6 +85,11 @@ void setup()
     for (uint8_t i = 0; i < mav::SONARS; i++)
         sensor.range_cm[i] = 0xFFFF;   // RANGE_INVALID: TELEM reports "unknown" until the first step
     telem_begin();
+    probe_publish(PROBE_RANGES, sensor.range_cm);
+    probe_publish(PROBE_FRESH, &sensor.sonar_fresh);
+    probe_publish(PROBE_OUT_US, endpoint.pipeline.out.out_us);
+    probe_publish(PROBE_MODE, &endpoint.pipeline.out.mode);
+    probe_publish(PROBE_FLAGS, &endpoint.pipeline.out.flags);
     last_step_us = micros();
 }
 
@@ -87,9 +105,11 @@ void loop()
         endpoint.feed(chunk, n, now_us);
     if (now_us - last_step_us >= STEP_PERIOD_US) {
         last_step_us += STEP_PERIOD_US;
+        GPIOR0 = MARK_STEP_BEGIN;
         flight_sample(sensor, now_us);
         endpoint.pipeline.step(sensor, now_us);
         flight_output(endpoint.pipeline.out.out_us);
+        GPIOR0 = MARK_STEP_END;
     }
     telem_poll(sensor.range_cm, micros());
 }
