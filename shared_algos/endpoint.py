@@ -48,8 +48,8 @@ class BoardEndpoint:
         self._last_stale_emit_us = 0
         self._counts = [0] * 7   # last seen totals per ERR_* code
         self._grid_nibbles = bytearray(P.GRID_SIZE_MAX * P.GRID_SIZE_MAX // 2)
-        from shared_algos.params import table_crc
-        self.params_crc = table_crc()
+        from shared_algos.params import board_table_crc
+        self.params_crc = board_table_crc()
 
     # --- input --------------------------------------------------------------------------------
     def feed(self, data, now_us):

@@ -147,6 +147,8 @@ class Fence:
                 cert[base + right:base + size] = fills[size - right]
                 n += size - right
         self.painted = n
+        if n:
+            grid.touch_all()   # the VFH sums the whole grid after a paint
         return n
 
     def _fills_for(self, size, cert_max):

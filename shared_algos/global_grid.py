@@ -22,10 +22,15 @@ taken only when non-negative. Per step the row and column terms are precomputed 
 products each), so the per-cell work is two additions, compares and shifts. Ranges: |rel_q8| <=
 3300 for the default grid, |term| < 2^26, sums < 2^27: int32 (and MicroPython small ints). The
 local and global cells must have the same size. cert values are 4-bit (cert_max <= 15) in bytes.
+
+Change log (for the VFH's incremental histogram, docs/design.md): ``log[0:log_n]`` lists every
+cell the last update wrote with its certainty before, ``seq`` counts updates, and ``log_full``
+says the log does not cover what changed (a shift of the grid, a reset, a fence paint: any
+writer of cert other than update calls ``touch_all``); the VFH then sums the whole grid.
 """
 from array import array
 
-from shared_algos._compat import const, floor_div
+from shared_algos._compat import const, floor_div, TABLES_VERSION
 from shared_algos._settings import Settings, param
 from shared_algos.local_grid import LocalGridSettings
 from shared_algos.trig import sin_q14, cos_q14, wrap_cdeg
@@ -33,6 +38,7 @@ from shared_algos.trig import sin_q14, cos_q14, wrap_cdeg
 POSITION_LIMIT_CM = const(16777216)  # |x|, |y| <= 2^24 cm (167 km) keeps every product in int32
 _Q = const(22)        # Q8 position x Q14 rotation
 _QHALF = const(128)   # half a cell in Q8
+_NO_LIMIT = const(64)   # a run bound beyond any grid column (size <= 64)
 _FREE_ROW = const(16)  # the transition table's row of a seen free cell (rows 1..15: a hit's increment)
 
 PARAMS = (
@@ -79,6 +85,32 @@ def _check_int(name, v, limit):
         raise ValueError("global grid %s=%d is beyond +-%d cm: reset the grid origin closer" % (name, v, limit))
 
 
+def _axis_runs(lo, hi, at, first, row_step, dv, vmax, nrows):
+    """The column runs of one rotated axis: for the walked rows t = 0..nrows-1, with that axis's
+    value v_t + c*dv at column c (v_t = first + t*row_step), the columns where
+    0 <= v_t + c*dv <= vmax are lo[at + t] .. hi[at + t] (none when lo > hi). A decreasing axis
+    is the increasing one of vmax - v, so one floor-division formula serves every sign."""
+    if dv < 0:
+        first = vmax - first
+        row_step = -row_step
+        dv = -dv
+    v = first
+    for t in range(at, at + nrows):
+        if dv:
+            # int16: a bound beyond the grid acts as one just outside it (-1 or _NO_LIMIT)
+            a = -(v // dv)
+            lo[t] = -1 if a < -1 else (_NO_LIMIT if a > _NO_LIMIT else a)
+            b = (vmax - v) // dv
+            hi[t] = -1 if b < -1 else (_NO_LIMIT if b > _NO_LIMIT else b)
+        elif 0 <= v <= vmax:
+            lo[t] = -1
+            hi[t] = _NO_LIMIT
+        else:
+            lo[t] = 1
+            hi[t] = 0
+        v += row_step
+
+
 class GlobalGrid:
     """cert (bytearray size*size), origin_n/origin_e (world cell of row 0 / col 0),
     vehicle_row = vehicle_col = size/2. ``update(local_grid, x_cm, y_cm, yaw_cdeg)`` -> number of
@@ -110,7 +142,55 @@ class GlobalGrid:
         self.vehicle_row = centre
         self.vehicle_col = centre
         self.cert = bytearray(s.size * s.size)
-        # certainty added per local occupancy value (0..255), built once
+        self.origin_n = -centre
+        self.origin_e = -centre
+        # per step: each local cell's row of the transition table (see update)
+        self._code = bytearray(ls.rows * ls.cols)
+        self._zeros = bytes(s.size * s.size)
+        # the tables of the default settings are generated at build time (tables_gen, frozen
+        # with the firmware); any other settings build their own
+        self.tables_frozen = self._load_frozen_tables()
+        if not self.tables_frozen:
+            self._build_tables()
+        self.x_cm = 0
+        self.y_cm = 0
+        self.yaw_cdeg = 0
+        self.written = 0
+        # change log of the last update (the VFH's incremental histogram): log[0:log_n] holds
+        # (cell << 4) | old certainty of every cell written (its certainty may be unchanged),
+        # each cell at most once (cell < 4096: 16 bits); log_full: anything may have changed (a
+        # shift, a reset, a fence paint, more cells than the log holds); seq counts updates and
+        # resets. A local cell holds at most 2 global cell centres, so 2 x its cells suffice
+        # (at least a row: the overflow test is per row)
+        cap = 2 * ls.rows * ls.cols
+        self.log = array("H", [0] * (cap if cap > s.size else s.size))
+        self.log_n = 0
+        self.log_full = True
+        self.seq = 0
+        # per row of the walked box, the column runs allowed by each axis (see _axis_runs)
+        self._run_lo = array("h", [0] * (2 * s.size))
+        self._run_hi = array("h", [0] * (2 * s.size))
+
+    def table_key(self):
+        """Everything the tables depend on (tables_gen.GRID_KEY holds the generated ones')."""
+        s = self.settings
+        return (s.cert_max, s.hit_increment, s.free_decrement, s.hit_scaling, s.occ_hit_min)
+
+    def _load_frozen_tables(self):
+        try:
+            from shared_algos import tables_gen as T
+        except ImportError:
+            return False
+        if getattr(T, "GRID_KEY", None) != self.table_key() or getattr(T, "VERSION", 0) != TABLES_VERSION:
+            return False   # generated for other settings, or by an older generator
+        self.inc_table = T.GRID_INC_TABLE     # read-only bytes (in flash when frozen)
+        self._trans = T.GRID_TRANS
+        self._verdict = T.GRID_VERDICT
+        return True
+
+    def _build_tables(self):
+        s = self.settings
+        # certainty added per local occupancy value (0..255)
         self.inc_table = bytearray(256)
         for o in range(s.occ_hit_min, 256):
             if s.hit_scaling == "share":
@@ -118,10 +198,6 @@ class GlobalGrid:
                 self.inc_table[o] = v if v >= 1 else 1
             else:
                 self.inc_table[o] = s.hit_increment
-        self.origin_n = -centre
-        self.origin_e = -centre
-        # per step: each local cell's row of the transition table (see update)
-        self._code = bytearray(ls.rows * ls.cols)
         # transition table: _trans[(row << 4) | v] is the new certainty of a cell at v; rows 1..15
         # add that increment (up to cert_max), _FREE_ROW takes free_decrement off (down to 0)
         self._trans = bytearray(16 * (_FREE_ROW + 1))
@@ -129,25 +205,27 @@ class GlobalGrid:
             for n in range(1, 16):
                 self._trans[(n << 4) | v] = v + n if v + n <= s.cert_max else s.cert_max
             self._trans[(_FREE_ROW << 4) | v] = v - s.free_decrement if v >= s.free_decrement else 0
-        self._zeros = bytes(s.size * s.size)
-        # a local cell's row of the transition table from (seen << 8) | occ (seen is 0 or 1):
-        # unseen or a weak hit 0, a hit its increment, a seen free cell _FREE_ROW
-        self._verdict = bytearray(512)
+        # a seen local cell's row of the transition table from its occ: a weak hit 0, a hit its
+        # increment, a free cell _FREE_ROW (an unseen cell's is 0)
+        self._verdict = bytearray(256)
         for o in range(256):
-            self._verdict[256 | o] = self.inc_table[o] if o >= s.occ_hit_min else (_FREE_ROW if o == 0 else 0)
-        self.x_cm = 0
-        self.y_cm = 0
-        self.yaw_cdeg = 0
-        self.written = 0
+            self._verdict[o] = self.inc_table[o] if o >= s.occ_hit_min else (_FREE_ROW if o == 0 else 0)
 
     def reset(self, x_cm=0, y_cm=0):
         """Clear the grid and centre it on the vehicle's cell."""
         _check_int("x_cm", x_cm, POSITION_LIMIT_CM)
         _check_int("y_cm", y_cm, POSITION_LIMIT_CM)
         self.cert[:] = self._zeros
+        self.touch_all()
         c = self.size // 2
         self.origin_n = floor_div(x_cm, self.cell_cm) - c
         self.origin_e = floor_div(y_cm, self.cell_cm) - c
+
+    def touch_all(self):
+        """Anything in cert may have changed (a writer other than update): the next VFH step
+        sums the whole grid."""
+        self.log_full = True
+        self.seq += 1
 
     def recentre(self, x_cm, y_cm):
         """Shift the grid by whole cells, in place, so the vehicle's cell is the centre cell.
@@ -161,6 +239,7 @@ class GlobalGrid:
         self.origin_e = new_e
         if dn == 0 and de == 0:
             return
+        self.log_full = True
         size = self.size
         cert = self.cert
         if dn >= size or dn <= -size or de >= size or de <= -size:
@@ -205,6 +284,9 @@ class GlobalGrid:
             raise ValueError("global grid was built for a %dx%d local grid, got %dx%d"
                              % (self.local_rows, self.local_cols, local_grid.rows, local_grid.cols))
         yaw = wrap_cdeg(yaw_cdeg)
+        self.seq += 1
+        self.log_n = 0
+        self.log_full = False
         self.recentre(x_cm, y_cm)
         self.x_cm = x_cm
         self.y_cm = y_cm
@@ -252,7 +334,7 @@ class GlobalGrid:
         seen = local_grid.seen
         verdict = self._verdict
         for li in range(rows * cols):
-            code[li] = verdict[(seen[li] << 8) | occ[li]]
+            code[li] = verdict[occ[li]] if seen[li] else 0
         trans = self._trans
         cert = self.cert
         # Rotated terms, exactly linear in the row r and the column c:
@@ -264,63 +346,50 @@ class GlobalGrid:
         e0 = _QHALF - fq_e - (centre << 8)
         df = sn << 8
         dy = cs << 8
-        f_hi = (rows << _Q) - 1
-        y_hi = (cols << _Q) - 1
-        written = 0
-        for r in range(rlo, rhi + 1):
-            rel_n = (r << 8) + n0
-            fa = rel_n * cs + e0 * sn                # fwd at column 0
-            ya = -rel_n * sn + e0 * cs + y_off       # right at column 0
+        nrows = rhi - rlo + 1
+        fa = ((rlo << 8) + n0) * cs + e0 * sn             # fwd at (rlo, column 0)
+        ya = -((rlo << 8) + n0) * sn + e0 * cs + y_off   # right at (rlo, column 0)
+        lo = self._run_lo
+        hi = self._run_hi
+        _axis_runs(lo, hi, 0, fa, dy, df, (rows << _Q) - 1, nrows)
+        _axis_runs(lo, hi, nrows, ya, -df, dy, (cols << _Q) - 1, nrows)
+        log = self.log
+        room = len(log) - size   # a row fits after this many entries
+        n = 0
+        spilled = 0   # cells written beyond the log (log_full)
+        for t in range(nrows):
             a = clo
             b = chi
-            # 0 <= fa + c*df <= f_hi
-            if df > 0:
-                t = -(fa // df)
-                if t > a:
-                    a = t
-                t = (f_hi - fa) // df
-                if t < b:
-                    b = t
-            elif df < 0:
-                t = fa // -df
-                if t < b:
-                    b = t
-                t = -((f_hi - fa) // -df)
-                if t > a:
-                    a = t
-            elif fa < 0 or fa > f_hi:
-                continue
-            # 0 <= ya + c*dy <= y_hi
-            if dy > 0:
-                t = -(ya // dy)
-                if t > a:
-                    a = t
-                t = (y_hi - ya) // dy
-                if t < b:
-                    b = t
-            elif dy < 0:
-                t = ya // -dy
-                if t < b:
-                    b = t
-                t = -((y_hi - ya) // -dy)
-                if t > a:
-                    a = t
-            elif ya < 0 or ya > y_hi:
-                continue
-            if a > b:
-                continue
-            f = fa + a * df
-            y = ya + a * dy
-            base = r * size
-            for gi in range(base + a, base + b + 1):
-                k = code[(f >> _Q) * cols + (y >> _Q)]
-                if k:
-                    cert[gi] = trans[(k << 4) | cert[gi]]
-                    written += 1
-                f += df
-                y += dy
-        self.written = written
-        return written
+            if lo[t] > a:
+                a = lo[t]
+            if lo[nrows + t] > a:
+                a = lo[nrows + t]
+            if hi[t] < b:
+                b = hi[t]
+            if hi[nrows + t] < b:
+                b = hi[nrows + t]
+            if a <= b:
+                if n > room:
+                    self.log_full = True   # the log overflows: kept for the count only
+                    spilled += n
+                    n = 0
+                f = fa + a * df
+                y = ya + a * dy
+                base = (rlo + t) * size
+                for gi in range(base + a, base + b + 1):
+                    k = code[(f >> _Q) * cols + (y >> _Q)]
+                    if k:
+                        v = cert[gi]
+                        cert[gi] = trans[(k << 4) | v]
+                        log[n] = (gi << 4) | v
+                        n += 1
+                    f += df
+                    y += dy
+            fa += dy     # the next row: rel_n grows by 256
+            ya -= df
+        self.log_n = n
+        self.written = n + spilled
+        return n + spilled
 
     def tables(self):
         """The constants of the integer update (it has no tables of its own: sin/cos come from

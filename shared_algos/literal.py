@@ -173,6 +173,7 @@ class LiteralGlobalGrid(GlobalGrid):
 class LiteralVfh(Vfh):
     """Same API as Vfh; eqs. 4.1-4.4 and the mean smoothing in floats over every cell, every step,
     with the thesis profile's window and l; valleys and direction by Vfh's code."""
+    INCREMENTAL = False   # every step sums every cell (Vfh.step never uses a grid's change log)
 
     def __init__(self, grid_settings=None, settings=None):
         Vfh.__init__(self, grid_settings, settings)

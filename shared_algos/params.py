@@ -195,6 +195,19 @@ def table_crc():
     return crc16("".join(parts).encode())
 
 
+def board_table_crc():
+    """table_crc() as generated at build time (shared_algos/tables_gen.py, frozen with the
+    firmware: a board does not walk the table at boot); computed when no current one is there."""
+    try:
+        from shared_algos import tables_gen as T
+        from shared_algos._compat import TABLES_VERSION
+        if getattr(T, "VERSION", 0) == TABLES_VERSION and hasattr(T, "PARAMS_CRC"):
+            return T.PARAMS_CRC
+    except ImportError:
+        pass
+    return table_crc()
+
+
 def _canon(v):
     """Platform-independent text of a default (floats in milli-units: float32 boards print
     floats differently)."""

@@ -441,7 +441,7 @@ class Pipeline:
     def _decide(self):
         """The VFH on the global grid toward the target, from the heading -> dec, prox."""
         target = self._target_cdeg()
-        direction = self.vfh.step(self.grid.cert, target, target)
+        direction = self.vfh.step(self.grid.cert, target, target, self.grid)
         vfh_records(self.vfh, direction, target, self.dec, self.prox)
 
     def step(self, m, now_us):

@@ -159,6 +159,9 @@ class Strategy:
         self.approach_cm_s = 0
         self.allowed_cm_s = 0
         self.brake_sector = -1
+        self._best_excess = 0
+        self._sector_cos = array("h")
+        self._sector_sin = array("h")
 
     def _plausible(self, pwm_us, k):
         if isinstance(pwm_us, bool) or not isinstance(pwm_us, int):
@@ -334,6 +337,52 @@ class Strategy:
         f = 256 - cut
         return (f * (cos_e_q14 >> 6)) >> 8
 
+    def _sector_units(self, prox):
+        """Per proximity sector the Q14 unit vector of its centre bearing (cos_q14, sin_q14 of
+        k * width + width/2), made once per sector count (the C++ port's VFH_SECTOR_*_Q14)."""
+        if len(self._sector_cos) != prox.sectors:
+            width = prox.sector_cdeg
+            self._sector_cos = array("h", [cos_q14(k * width + width // 2) for k in range(prox.sectors)])
+            self._sector_sin = array("h", [sin_q14(k * width + width // 2) for k in range(prox.sectors)])
+        return self._sector_cos
+
+    def _brake_search(self, prox, pos, dist):
+        """The velocity rule's sector: the first k maximising v_k - allowed_k > best (best from 0),
+        allowed_k = isqrt(2 a (d_k - stop)). allowed >= 0, so a sector with v <= best is skipped
+        without a square root, and isqrt(x) < v - best is x < (v - best)^2: the root is taken only
+        for a new best. Sets _best_excess, approach_cm_s, allowed_cm_s; returns k or -1."""
+        s = self.settings
+        cs = self._sector_units(prox)
+        sn = self._sector_sin
+        snc = prox.sector_cm
+        vn = pos.vn_cm_s
+        ve = pos.ve_cm_s
+        stop = s.brake_stop_cm
+        a2 = 2 * s.brake_accel_cm_s2
+        best = 0
+        pick = -1
+        for k in range(prox.sectors):
+            dk = snc[k]
+            if dk < 0 or dk >= dist:
+                continue
+            v = (vn * cs[k] + ve * sn[k]) >> 14
+            if v <= best:
+                continue
+            room = dk - stop
+            allowed = 0
+            if room > 0:
+                x = a2 * room
+                t = v - best
+                if x >= t * t:
+                    continue     # isqrt(x) >= v - best: no excess beyond best
+                allowed = isqrt(x)
+            best = v - allowed
+            pick = k
+            self.approach_cm_s = v
+            self.allowed_cm_s = allowed
+        self._best_excess = best
+        return pick
+
     def _lean(self, prox, pos, yaw_cdeg):
         """ArduPilot-style lean away. 'distance': from the nearest certain cell, fraction = 1 - d /
         brake distance; roll = -sin(rel) * fraction * max, pitch (forward +) = -cos(rel) *
@@ -353,28 +402,12 @@ class Strategy:
             # per proximity sector (the nearest certain cell of each VFH sector, at the sector's
             # centre bearing): approach speed v toward it against sqrt(2 a (d - stop)); lean away
             # from the sector with the largest excess, by gain x excess
-            snc = prox.sector_cm
-            best = 0
-            bearing = -1
-            vn = pos.vn_cm_s
-            ve = pos.ve_cm_s
-            for k in range(prox.sectors):
-                dk = snc[k]
-                if dk < 0 or dk >= dist:
-                    continue
-                b = k * width + width // 2
-                v = (vn * cos_q14(b) + ve * sin_q14(b)) >> 14
-                room = dk - s.brake_stop_cm
-                allowed = isqrt(2 * s.brake_accel_cm_s2 * room) if room > 0 else 0
-                if v - allowed > best:
-                    best = v - allowed
-                    bearing = b
-                    self.approach_cm_s = v
-                    self.allowed_cm_s = allowed
-            self.brake_sector = bearing // width if bearing >= 0 else -1
-            if bearing < 0:
+            k = self._brake_search(prox, pos, dist)
+            self.brake_sector = k
+            if k < 0:
                 return
-            lean = best * s.brake_gain_cdeg_per_cm_s
+            bearing = k * width + width // 2
+            lean = self._best_excess * s.brake_gain_cdeg_per_cm_s
             top = s.brake_max_deg * 100
             if lean > top:
                 lean = top

@@ -185,6 +185,8 @@ class Vfh:
     threshold, threshold_low, k_target, k_fd, k_n, k_f, blocked, steer, valley_start, valley_len,
     valley_count, wide_count, direction_cdeg, near_cm, near_sector, sector_near_cm."""
 
+    INCREMENTAL = True    # step(..., grid) may update the histogram from the grid's change log
+
     def __init__(self, grid_settings=None, settings=None):
         gs = grid_settings if grid_settings is not None else GlobalGridSettings()
         s = settings if settings is not None else VfhSettings()
@@ -224,6 +226,11 @@ class Vfh:
         # per sector: the largest weight (the nearest cell) among cells of certainty >= near_cert_min
         # in that sector (its own sector, not enlarged), and that distance in cm (-1 = none)
         self.sector_near_w = array("H", [0] * K)
+        # and the first cell (in index order) of that weight: the grid-wide nearest is the first
+        # of the heaviest, so the incremental histogram can keep it without a scan
+        self.sector_near_i = array("h", [-1] * K)
+        self._rescan = bytearray(K)
+        self._grid_seq = -1      # GlobalGrid.seq the histogram is of; -1: none (next step: full)
         self.sector_near_cm = array("h", [-1] * K)
         self.smooth = array("i", [0] * K)
         self._h2 = array("i", [0] * (2 * K))
@@ -289,6 +296,7 @@ class Vfh:
         self.act_sector = T.VFH_ACT_SECTOR
         self.act_lo = T.VFH_ACT_LO
         self.act_end = T.VFH_ACT_END
+        self.sec_start = array_from_bytes("H", T.VFH_SEC_START)
         return True
 
     def _window_weight_sum(self):
@@ -351,7 +359,10 @@ class Vfh:
         }
 
     # -- step --
-    def step(self, cert, target_cdeg, heading_cdeg):
+    def step(self, cert, target_cdeg, heading_cdeg, grid=None):
+        """One VFH step on ``cert``. ``grid``: the GlobalGrid that owns cert; when its change log
+        covers everything since the last step (see _histogram_from_changes) the histogram is
+        updated from the changed cells alone, with the same result as a full pass."""
         if isinstance(target_cdeg, bool) or not isinstance(target_cdeg, int):
             raise ValueError("vfh target_cdeg must be an integer in centidegrees, got %r" % (target_cdeg,))
         if isinstance(heading_cdeg, bool) or not isinstance(heading_cdeg, int):
@@ -360,7 +371,12 @@ class Vfh:
             raise ValueError("vfh needs %d certainty cells, got %d" % (self.ncells, len(cert)))
         target = wrap_cdeg(target_cdeg)
         heading = wrap_cdeg(heading_cdeg)
-        self._histogram(cert)
+        if self.INCREMENTAL and grid is not None and grid.cert is cert and self._grid_seq >= 0 and not grid.log_full \
+                and grid.seq == self._grid_seq + 1:
+            self._histogram_from_changes(cert, grid.log, grid.log_n)
+        else:
+            self._histogram(cert)
+        self._grid_seq = grid.seq if grid is not None else -1
         self._smooth_and_threshold()
         # the valleys are a function of the free flags alone: found again only when they changed
         if self.free != self._free_before:
@@ -375,20 +391,23 @@ class Vfh:
         none): the proximity sectors the velocity brake reads (ArduPilot AP_Proximity, PX4's
         obstacle distance bins). Only the cells of weight > 0 are visited (act_*): the others add
         0 to every sector and never beat a weight (all comparisons are strict), so skipping them
-        changes nothing. With the enlargement a cell's m goes to a run of sectors through a
-        difference array (two additions whatever the run's length), folded into hist."""
+        changes nothing. They are walked sector by sector, nearest first, so a sector's first
+        certain cell is its nearest (sector_near_w, sector_near_i), and the grid's nearest is
+        the heaviest sector's (_nearest_of_sectors). With the enlargement a cell's m goes to a
+        run of sectors through a difference array (two additions whatever the run's length),
+        folded into hist."""
         K = self.sectors
         h = self.hist
         snw = self.sector_near_w
+        sni = self.sector_near_i
         for k in range(K):
             h[k] = 0
             snw[k] = 0
+            sni[k] = -1
         cmin = self.settings.near_cert_min
         cells = self.act_cell
         aw = self.act_weight
         asec = self.act_sector
-        nw = 0
-        ni = -1
         if not self.enlarge:
             for j in range(len(cells)):
                 c = cert[cells[j]]
@@ -396,13 +415,10 @@ class Vfh:
                     w = aw[j]
                     k = asec[j]
                     h[k] += c * c * w   # eq. 4.1, 4.4
-                    if c >= cmin:
-                        if w > snw[k]:
-                            snw[k] = w
-                        if w > nw:
-                            nw = w
-                            ni = cells[j]
-            self._near(nw, ni)
+                    if c >= cmin and w > snw[k]:
+                        snw[k] = w
+                        sni[k] = cells[j]
+            self._nearest_of_sectors()
             return
         d = self._h2
         for k in range(2 * K):
@@ -420,9 +436,7 @@ class Vfh:
                     k = asec[j]
                     if w > snw[k]:
                         snw[k] = w
-                    if w > nw:
-                        nw = w
-                        ni = cells[j]
+                        sni[k] = cells[j]
         acc = 0
         for k in range(K):
             acc += d[k]
@@ -430,11 +444,103 @@ class Vfh:
         for k in range(K):
             acc += d[k + K]
             h[k] += acc        # the doubled histogram folded: sector k + K is sector k
+        self._nearest_of_sectors()
+
+    def _histogram_from_changes(self, cert, log, n):
+        """The histogram of the last step updated from the cells that changed since: ``log[0:n]``
+        (GlobalGrid.log: (cell << 4) | old certainty of each cell written, at most once, its
+        new certainty in cert). hist is a sum of per-cell terms, so each changed cell adds (new^2 - old^2) * w
+        to the sectors it covers; exact integers, the same sums as _histogram. Per sector the
+        nearest certain cell (sector_near_w, its first cell sector_near_i) rises at once when a
+        heavier (or an as heavy, earlier) cell turns certain; when the holder itself stops being
+        certain the sector is looked through again, nearest cell first (its run of act_cell), and
+        the first certain one holds it. The grid-wide nearest is the heaviest sector's, the first
+        cell on ties: what the full pass finds."""
+        K = self.sectors
+        h = self.hist
+        snw = self.sector_near_w
+        sni = self.sector_near_i
+        rescan = self._rescan
+        weight = self.weight
+        sector = self.sector
+        lo = self.enl_lo
+        cnt = self.enl_count
+        enlarge = self.enlarge
+        cmin = self.settings.near_cert_min
+        for j in range(n):
+            e = log[j]
+            i = e >> 4
+            co = e & 15
+            c = cert[i]
+            if c == co:
+                continue
+            w = weight[i]
+            if not w:
+                continue
+            m = (c * c - co * co) * w
+            if enlarge:
+                k = lo[i]
+                for t in range(cnt[i]):
+                    h[k] += m
+                    k += 1
+                    if k == K:
+                        k = 0
+            else:
+                h[sector[i]] += m
+            if (c >= cmin) != (co >= cmin):
+                k = sector[i]
+                if c >= cmin:
+                    if w > snw[k] or (w == snw[k] and i < sni[k]):
+                        snw[k] = w
+                        sni[k] = i
+                elif i == sni[k]:
+                    rescan[k] = 1
+        for k in range(K):
+            if rescan[k]:
+                rescan[k] = 0
+                self._rescan_sector(cert, k, cmin)
+        self._nearest_of_sectors()
+
+    def _nearest_of_sectors(self):
+        """The grid's nearest certain cell from the sectors': the heaviest, the first cell on
+        ties (what a walk in index order with a strict comparison finds)."""
+        snw = self.sector_near_w
+        sni = self.sector_near_i
+        nw = 0
+        ni = -1
+        for k in range(self.sectors):
+            w = snw[k]
+            if w > nw or (w and w == nw and sni[k] < ni):
+                nw = w
+                ni = sni[k]
         self._near(nw, ni)
 
+    def _rescan_sector(self, cert, k, cmin):
+        """Sector k's nearest certain cell, nearest cells first: the first certain one."""
+        cells = self.act_cell
+        snw = self.sector_near_w
+        sni = self.sector_near_i
+        snw[k] = 0
+        sni[k] = -1
+        for j in range(self.sec_start[k], self.sec_start[k + 1]):
+            i = cells[j]
+            if cert[i] >= cmin:
+                snw[k] = self.act_weight[j]
+                sni[k] = i
+                return
+
     def _build_active(self):
-        """The cells of weight > 0 in index order, with their tables side by side (act_*)."""
-        cells = [i for i in range(self.ncells) if self.weight[i]]
+        """The cells of weight > 0 with their tables side by side (act_*), sector by sector
+        (sec_start[k] .. sec_start[k+1]-1 are sector k's), in each sector nearest (heaviest)
+        first, ties in index order: the first certain cell of a sector's run is its nearest."""
+        cells = []
+        starts = [0]
+        for k in range(self.sectors):
+            mine = [(-self.weight[i], i) for i in range(self.ncells) if self.weight[i] and self.sector[i] == k]
+            mine.sort()
+            cells.extend([i for _w, i in mine])
+            starts.append(len(cells))
+        self.sec_start = array("H", starts)
         self.act_cell = array("H", cells)
         self.act_weight = array("H", [self.weight[i] for i in cells])
         self.act_sector = bytearray([self.sector[i] for i in cells])

@@ -13,7 +13,7 @@ from shared_algos.vfh import Vfh
 
 
 class OldVfh(Vfh):
-    def step(self, cert, target_cdeg, heading_cdeg):
+    def step(self, cert, target_cdeg, heading_cdeg, grid=None):   # grid: ignored, every cell summed
         if isinstance(target_cdeg, bool) or not isinstance(target_cdeg, int):
             raise ValueError("vfh target_cdeg must be an integer in centidegrees, got %r" % (target_cdeg,))
         if isinstance(heading_cdeg, bool) or not isinstance(heading_cdeg, int):

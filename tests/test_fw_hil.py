@@ -21,7 +21,7 @@ PICO_HEAP_BYTES = 190 * 1024
 # Both builds must leave the GC at least 16 KB (8 % of the low-end heap) to work in. This is the
 # .mpy deploy, whose bytecode sits in the heap; frozen into the firmware (manifest.py) it sits in
 # flash and leaves far more. FLIGHT, with the arbiter, the TELEM link and the non-blocking drivers,
-# is at about 172 KB after 1000 loops: within this margin, not the 24 KB it had before.
+# is at about 174 KB after 1000 loops: within this margin, not the 24 KB it had before.
 GC_MARGIN_BYTES = 16 * 1024
 HEAP_BUDGET_BYTES = PICO_HEAP_BYTES - GC_MARGIN_BYTES
 FLIGHT_HEAP_BUDGET_BYTES = PICO_HEAP_BYTES - GC_MARGIN_BYTES

@@ -44,8 +44,9 @@ def test_stage_vectors_match_the_replaced_code(preset):
     new_g, old_g = GlobalGrid(cfg.global_grid, cfg.local_grid), OldGlobalGrid(cfg.global_grid, cfg.local_grid)
     vfhs = []
     for vs in (cfg.vfh, VfhSettings(), VfhSettings(profile="vfh_plus"), VfhSettings(profile="vfh_plus", window_cm=480)):
-        vfhs.append((Vfh(cfg.global_grid, vs), OldVfh(cfg.global_grid, vs)))
-    x = y = peak = 0
+        # each new VFH twice: summing every cell, and from the grid's change log
+        vfhs.append((Vfh(cfg.global_grid, vs), Vfh(cfg.global_grid, vs), OldVfh(cfg.global_grid, vs)))
+    x = y = peak = incremental = 0
     ranges = []
     for step in range(400):
         if step % 10 == 0:   # a scene held for 10 steps, so cells build up certainty
@@ -55,8 +56,9 @@ def test_stage_vectors_match_the_replaced_code(preset):
                 ranges.append(0xFFFF if k == 0 else 0 if k < 3 else rnd.randrange(1, lay.max_cm[i] + 40))
         assert new_l.update(ranges) == old_l.update(ranges)
         assert new_l.occ == old_l.occ and new_l.seen == old_l.seen, step
-        x += rnd.randrange(-30, 31)
-        y += rnd.randrange(-30, 31)
+        if step % 100 < 60:   # moving (the grid shifts), then hovering (the change log alone)
+            x += rnd.randrange(-30, 31)
+            y += rnd.randrange(-30, 31)
         if step % 50 == 49:
             x += rnd.choice((-1, 1)) * rnd.randrange(1000, 3000)   # a jump: a large or a whole-grid shift
         yaw = (step * 97 + rnd.randrange(300)) % 36000 if step % 7 else 9000 * rnd.randrange(4)
@@ -64,10 +66,15 @@ def test_stage_vectors_match_the_replaced_code(preset):
         assert_grid_same(new_g, old_g, "step %d" % step)
         peak = max(peak, max(new_g.cert))
         target = (yaw + rnd.randrange(-4000, 4000)) % 36000
-        for nv, ov in vfhs:
-            assert nv.step(new_g.cert, target, yaw) == ov.step(old_g.cert, target, yaw)
+        for nv, iv, ov in vfhs:
+            d = ov.step(old_g.cert, target, yaw)
+            assert nv.step(new_g.cert, target, yaw) == d
             assert_vfh_same(nv, ov, "step %d" % step)
+            assert iv.step(new_g.cert, target, yaw, new_g) == d
+            assert_vfh_same(iv, ov, "step %d, from the change log" % step)
+            incremental += not new_g.log_full
     assert peak == cfg.global_grid.cert_max   # the vectors reach every certainty
+    assert incremental > 400   # most hovering steps update the histograms from the change log
 
 
 def _swap_in_old(ep):
@@ -136,3 +143,24 @@ def test_isqrt_is_floor_sqrt():
     ns = list(range(5000)) + [rnd.randrange(1 << 31) for _ in range(20000)]
     ns += [(1 << k) + d for k in range(1, 40) for d in (-1, 0, 1)] + [k * k + d for k in (4095, 46340) for d in (-1, 0, 1)]
     assert [isqrt(n) for n in ns] == [math.isqrt(n) for n in ns]
+
+
+def test_a_change_log_overflow_sums_the_whole_grid():
+    """A log too small for the cells written (a 1x4 local grid in a 10x10 grid: the log holds one
+    row) counts every written cell, says it is full, and the VFH then sums the whole grid."""
+    from shared_algos.global_grid import GlobalGridSettings
+    from shared_algos.local_grid import LocalGridSettings
+    gs, ls = GlobalGridSettings(size=10), LocalGridSettings(rows=1, cols=4)
+    new_g, old_g = GlobalGrid(gs, ls), OldGlobalGrid(gs, ls)
+    lg = LocalGrid(SonarLayout(), ls)
+    v, ov = Vfh(gs, VfhSettings(smoothing_l=2)), OldVfh(gs, VfhSettings(smoothing_l=2))
+    full = 0
+    for step in range(60):
+        lg.update([0 if (i + step) % 3 else 150 for i in range(11)])
+        yaw = (step * 1500) % 36000
+        assert new_g.update(lg, 40, 40, yaw) == old_g.update(lg, 40, 40, yaw)
+        assert_grid_same(new_g, old_g, "step %d" % step)
+        full += new_g.log_full
+        assert v.step(new_g.cert, yaw, yaw, new_g) == ov.step(old_g.cert, yaw, yaw)
+        assert_vfh_same(v, ov, "step %d" % step)
+    assert 0 < full < 60   # some steps overflowed the log, others did not
