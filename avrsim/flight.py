@@ -42,7 +42,8 @@ class PinTruth:
         self.mag = [0, 0, 0]               # AK8963 counts, sensitivity-adjusted (what the board should compute)
         self.gyro_fs = 3                   # GYRO_FS_SEL the counts are at
         self.accel_fs = 2                  # ACCEL_FS_SEL the counts are at
-        self.imu_nack = False              # the MPU-9250 and AK8963 do not answer on I2C
+        self.mpu_nack = False              # the MPU-9250 does not acknowledge on I2C
+        self.mag_nack = False              # the AK8963 does not acknowledge
         self.lat_e7 = 0                    # 1e-7 deg
         self.lon_e7 = 0
         self.fix = False                   # GGA quality 1 and RMC 'A', else no fix
@@ -53,17 +54,19 @@ class PinTruth:
         self.rc_us = [0] * PPM_CHANNELS    # us per PPM channel; all 0: no signal
         self.ppm_drop = PPM_NO_DROP        # index of a rising edge missing from every frame
         self.ppm_extra_us = 0              # a spurious pulse this far into every frame (0: none)
+        self.ppm_every = 1                 # the PPM glitches hit one frame in this many
 
     def pack(self):
         n = len(self.range_cm)
         return (b"S" + struct.pack("<%dH" % n, *[int(v) & 0xFFFF for v in self.range_cm])
                 + struct.pack("<9h", *[_i16(v) for v in list(self.accel) + list(self.gyro) + list(self.mag)])
-                + struct.pack("<BBBiiBBHHH", self.gyro_fs, self.accel_fs, 1 if self.imu_nack else 0,
+                + struct.pack("<BBBiiBBHHH", self.gyro_fs, self.accel_fs,
+                              (1 if self.mpu_nack else 0) | (2 if self.mag_nack else 0),
                               int(self.lat_e7), int(self.lon_e7), 1 if self.fix else 0, int(self.sats) & 0xFF,
                               int(self.speed_cm_s) & 0xFFFF, int(self.course_cdeg) % 36000,
                               int(self.gps_noise_permille))
                 + struct.pack("<8H", *[int(v) & 0xFFFF for v in self.rc_us])
-                + struct.pack("<BH", self.ppm_drop, self.ppm_extra_us))
+                + struct.pack("<BHB", self.ppm_drop, self.ppm_extra_us, self.ppm_every))
 
 
 def _i16(v):

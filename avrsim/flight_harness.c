@@ -113,7 +113,7 @@ struct truth {
 	uint16_t range_cm[MAX_SONARS];   /* RANGE_INVALID: dead (no pulse); RANGE_NO_ECHO: nothing in range */
 	int16_t accel[3], gyro[3], mag[3];   /* host counts at the host's full scale; mag sensitivity-adjusted */
 	uint8_t gyro_fs, accel_fs;       /* the host's full-scale codes */
-	uint8_t imu_fault;               /* 0 answers; 1 NACK (the chip does not answer) */
+	uint8_t imu_nack;                /* bit 0: the MPU-9250 does not acknowledge; bit 1: the AK8963 */
 	int32_t lat_e7, lon_e7;
 	uint8_t fix, sats;
 	uint16_t speed_cm_s, course_cdeg;
@@ -121,6 +121,7 @@ struct truth {
 	uint16_t rc_us[8];               /* 0: channel absent; all 0: no PPM signal */
 	uint8_t ppm_drop;                /* index of a rising edge missing from every frame; 255 none */
 	uint16_t ppm_extra_us;           /* a spurious pulse this far into every frame's first channel; 0 none */
+	uint8_t ppm_every;               /* the glitches hit one frame in this many (0, 1: every frame) */
 };
 static struct truth T;
 
@@ -281,6 +282,7 @@ static avr_irq_t *ppm_irq;
 static uint32_t ppm_edge_us[11];     /* this frame's rising edges, us from its start */
 static int ppm_edges, ppm_k;
 static uint32_t ppm_len_us;          /* this frame's length */
+static uint32_t ppm_frames;
 static avr_cycle_count_t ppm_frame_start;
 
 static avr_cycle_count_t ppm_fall(avr_t *a, avr_cycle_count_t when, void *param)
@@ -301,24 +303,28 @@ static void ppm_build_frame(void)
 	if (n == 0)
 		return;   /* no signal: the line stays low */
 	uint32_t rises[10], t = 0;
+	ppm_frames++;
+	int glitch = T.ppm_every <= 1 || ppm_frames % T.ppm_every == 0;
+	uint8_t drop = glitch ? T.ppm_drop : 255;
+	uint16_t extra_us = glitch ? T.ppm_extra_us : 0;
 	int m = 0;
 	rises[m++] = 0;
 	for (int k = 0; k < n; k++) {
 		t += T.rc_us[k];
 		rises[m++] = t;
 	}
-	int extra_done = !T.ppm_extra_us;
+	int extra_done = !extra_us;
 	for (int k = 0; k < m; k++) {
-		if (!extra_done && T.ppm_extra_us < rises[k]) {
-			ppm_edge_us[ppm_edges++] = T.ppm_extra_us;
+		if (!extra_done && extra_us < rises[k]) {
+			ppm_edge_us[ppm_edges++] = extra_us;
 			extra_done = 1;
 		}
 		ppm_edge_us[ppm_edges++] = rises[k];
 	}
 	if (!extra_done)
-		ppm_edge_us[ppm_edges++] = T.ppm_extra_us;
-	if (T.ppm_drop < ppm_edges) {
-		for (int k = T.ppm_drop; k + 1 < ppm_edges; k++)
+		ppm_edge_us[ppm_edges++] = extra_us;
+	if (drop < ppm_edges) {
+		for (int k = drop; k + 1 < ppm_edges; k++)
 			ppm_edge_us[k] = ppm_edge_us[k + 1];
 		ppm_edges--;
 	}
@@ -470,11 +476,10 @@ static uint8_t twi_read_byte(void)
 
 static int twi_answers(uint8_t addr7)
 {
-	if (T.imu_fault)
-		return 0;
 	if (addr7 == MPU_ADDR)
-		return 1;
-	return addr7 == AK_ADDR && (mpu[0x37] & 0x02);   /* the AK8963 is reached through the bypass */
+		return !(T.imu_nack & 1);
+	/* the AK8963 is reached through the MPU's bypass */
+	return addr7 == AK_ADDR && (mpu[0x37] & 0x02) && !(T.imu_nack & 2);
 }
 
 static void twi_from_avr(struct avr_irq_t *irq, uint32_t value, void *param)
@@ -765,8 +770,8 @@ static void read_config(void)
 		rng_state = 1;
 }
 
-/* 'S': range_cm[n]:u16 accel[3] gyro[3] mag[3]:i16 gyro_fs accel_fs imu_fault:u8 lat lon:i32
- *      fix sats:u8 speed_cm_s course_cdeg gps_noise_permille:u16 rc_us[8]:u16 ppm_drop:u8 ppm_extra_us:u16 */
+/* 'S': range_cm[n]:u16 accel[3] gyro[3] mag[3]:i16 gyro_fs accel_fs imu_nack:u8 lat lon:i32
+ *      fix sats:u8 speed_cm_s course_cdeg gps_noise_permille:u16 rc_us[8]:u16 ppm_drop:u8 ppm_extra_us:u16 ppm_every:u8 */
 static void read_truth(void)
 {
 	for (int i = 0; i < n_sonars; i++)
@@ -776,7 +781,7 @@ static void read_truth(void)
 	for (int k = 0; k < 3; k++) T.mag[k] = (int16_t)rd16();
 	T.gyro_fs = rd8();
 	T.accel_fs = rd8();
-	T.imu_fault = rd8();
+	T.imu_nack = rd8();
 	T.lat_e7 = (int32_t)rd32();
 	T.lon_e7 = (int32_t)rd32();
 	T.fix = rd8();
@@ -788,6 +793,7 @@ static void read_truth(void)
 		T.rc_us[k] = rd16();
 	T.ppm_drop = rd8();
 	T.ppm_extra_us = rd16();
+	T.ppm_every = rd8();
 }
 
 static void put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }

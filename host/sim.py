@@ -180,7 +180,7 @@ class Simulator:
         self._pin_faults = self.faults.has_pin_faults()
         if self._pin_faults and not _target_attr(cfg.target, "pin_faults", False):
             raise ValueError("--fault %s acts at a board's pins: only a target that models them takes it "
-                             "(--target micropython-flight)" % ", ".join(
+                             "(--target micropython-flight or avr-flight)" % ", ".join(
                                  f.text for f in self.faults.faults if f.kind in PIN_KINDS))
 
     def _fix_offset_e7(self, north_m, east_m):

@@ -15,11 +15,17 @@ simulator flies is made of the four servo pulse widths captured at the pins; its
 (for the host's metrics and the fault detection) are the firmware's own, read at its step mark.
 PING, REQUEST and FENCE go over UART0, as to a real FLIGHT board.
 
+The electrical --fault kinds (host.faults.PIN_KINDS) arrive by ``set_electrical``: i2c-nack and
+mag-nack leave a chip unacknowledged, gps-noise flips bits on UART1, ppm-drop / ppm-extra glitch
+one PPM frame in four; i2c-stuck is presented as both chips not acknowledging (simavr's TWI
+cannot hold the bus low; the firmware's 3 ms Wire timeout is for that case on the board).
+
 A frame that is not newer than the previous one (``frames-duplicate``, ``frames-reorder``) puts
 nothing on the pins: a real FLIGHT board reads its sensors, not frames. ``board-hang`` freezes the
 AVR: the simulator skips the exchanges and the harness runs one period per exchange, never the
 gap. The TELEM bytes (USART2) are kept in ``telem`` and forwarded to ``--board-mavlink-out URL``.
 """
+from avrsim import flight
 from shared_algos import protocol as P
 from shared_algos.sonar_layout import RANGE_INVALID
 
@@ -29,6 +35,11 @@ BOOT_US = 300000          # us of simulated time before the first PING: setup() 
 READ_SLICE_US = 5000      # us the AVR runs per read of UART0 while the host waits for a reply
 SILENT_AFTER_US = 500000  # a sonar with no fresh reading this long is presented as silent (no pulse)
 PERIOD_MAX_US = 100000    # longest period one exchange runs (a larger gap is a hung board)
+# the ppm-drop / ppm-extra faults, as host/pinboard.py has them: one frame in four misses its
+# rising edge 4, or carries a spike 700 us in
+PPM_GLITCH_EVERY = 4
+PPM_DROP_EDGE = 4
+PPM_EXTRA_US = 700
 
 
 class AvrFlightTarget(LinkTarget):
@@ -36,6 +47,7 @@ class AvrFlightTarget(LinkTarget):
     takes_settings = False
     answers_requests = True
     has_telem = True
+    pin_faults = True            # the electrical --fault kinds (host.faults.PIN_KINDS)
     samples_every_sonar = True   # each step the host ranges every sonar; the firmware fires on its own schedule
 
     def __init__(self, options):
@@ -49,10 +61,15 @@ class AvrFlightTarget(LinkTarget):
         self.telem_link = None
         self.last_report = None
         self.frames_ignored = 0         # frames not newer than the previous one
+        self.elec = {}                  # the active electrical faults (host.faults.electrical)
+
+    def set_electrical(self, elec):
+        """The electrical faults (host.faults.PIN_KINDS) active from the next period on."""
+        self.elec = dict(elec)
 
     # -- the harness
     def open(self):
-        from avrsim import flight, sim
+        from avrsim import sim
         from host.target_avr import check_compiled_settings
         check_compiled_settings(self.name, self.options.board_overrides)
         url = getattr(self.options, "board_mavlink_out", None)
@@ -143,7 +160,16 @@ class AvrFlightTarget(LinkTarget):
         t.mag = list(m.mag_raw)
         t.gyro_fs = m.imu_flags & P.IMU_GYRO_FS_MASK
         t.accel_fs = (m.imu_flags & P.IMU_ACCEL_FS_MASK) >> P.IMU_ACCEL_FS_SHIFT
-        t.imu_nack = not (m.imu_flags & P.IMU_VALID)
+        e = self.elec.get("i2c")
+        # a chip that gives no valid sample does not answer (an I2C NACK); a bus held low is
+        # presented as both chips not answering: simavr's TWI cannot hold the bus
+        t.mpu_nack = e in ("nack", "stuck") or not (m.imu_flags & P.IMU_VALID)
+        t.mag_nack = e in ("mag-nack", "stuck") or not (m.imu_flags & P.IMU_MAG_VALID)
+        t.gps_noise_permille = int(self.elec.get("gps_noise_pm", 0))
+        glitch = self.elec.get("ppm")
+        t.ppm_every = PPM_GLITCH_EVERY
+        t.ppm_drop = PPM_DROP_EDGE if glitch == "drop" else flight.PPM_NO_DROP
+        t.ppm_extra_us = PPM_EXTRA_US if glitch == "extra" else 0
         t.fix = m.gps_fix != P.GPS_NO_FIX
         t.lat_e7, t.lon_e7, t.sats = m.lat_e7, m.lon_e7, m.gps_sats
         t.speed_cm_s = m.gps_speed_cm_s if m.gps_vel_valid else 0

@@ -211,7 +211,7 @@ def _ppm(drop=flight.PPM_NO_DROP, extra_us=0, lost=False):
 
 
 def _imu_nack(t):
-    t.imu_nack = True
+    t.mpu_nack = True
 
 
 def _gps_noise(t):
@@ -312,3 +312,16 @@ def test_avr_flight_target_flies_and_forwards_telem():
     hb_hz = (len(hb_us) - 1) / ((hb_us[-1] - hb_us[0]) / 1e6)
     assert abs(hb_hz - M.TELEM_HEARTBEAT_HZ) <= 0.1 * M.TELEM_HEARTBEAT_HZ, hb_hz
     assert ds and {d.id for d in ds} <= set(range(11))
+
+
+def test_fault_kinds_reach_avr_flight_through_the_pins():
+    """--fault kinds in a closed-loop flight: a dead sonar (no echo pulse), an MPU-9250 that does
+    not acknowledge (i2c-nack, a pin kind) and GPS line noise are each flagged by the firmware."""
+    from host.sim import SimConfig, run_sim
+    r = run_sim(SimConfig(world="thesis", target="avr-flight", max_steps=100, keep_history=False,
+                          faults=["sonar-dead:2@1", "i2c-nack@1", "gps-noise:1000@1"]))
+    m = r.metrics
+    assert m["end_reason"] == "max_steps", m["failure"]
+    got = {f["kind"]: f["detected_s"] for f in m["faults"]}
+    assert set(got) == {"sonar-dead", "i2c-nack", "gps-noise"}
+    assert all(t is not None and 1.0 <= t <= 4.5 for t in got.values()), got
