@@ -114,8 +114,7 @@ class FlightBoard:
         if self.events:
             cmd += ["--events", self.events]
         if self.stack:
-            from host.avr_bench import symbol
-            cmd += ["--stack-from", str(symbol(self.elf, "_end"))]
+            cmd += ["--stack-from", str(sim.symbol(self.elf, "_end"))]
         cmd.append(self.elf)
         self._err_path = os.path.join(sim.BUILD, "simavr", "flight-%d-%d.err" % (os.getpid(), id(self)))
         err = open(self._err_path, "w")

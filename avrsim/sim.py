@@ -253,3 +253,13 @@ class PtyBoard:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def symbol(elf, name):
+    """Address of a symbol in the ELF's data space (avr-nm prints 0x8000xx for SRAM)."""
+    out = subprocess.run(["avr-nm", elf], stdout=subprocess.PIPE, text=True, check=True).stdout
+    for line in out.splitlines():
+        p = line.split()
+        if len(p) == 3 and p[2] == name:
+            return int(p[0], 16) & 0xFFFF
+    raise SimError("symbol %s not in %s" % (name, elf))

@@ -26,6 +26,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 from avrsim import sim  # noqa: E402
+from avrsim.sim import symbol  # noqa: E402,F401  (re-exported: the ELF symbol lookup lives in avrsim)
 from host import literal_cost  # noqa: E402
 from host.command_check import command_differences, command_from_hex  # noqa: E402
 
@@ -40,16 +41,6 @@ BAUD = 115200
 
 def ms(cycles):
     return round(cycles * 1000.0 / F_CPU_HZ, 3)
-
-
-def symbol(elf, name):
-    """Address of a symbol in the ELF's data space (avr-nm prints 0x8000xx for SRAM)."""
-    out = subprocess.run(["avr-nm", elf], stdout=subprocess.PIPE, text=True, check=True).stdout
-    for line in out.splitlines():
-        p = line.split()
-        if len(p) == 3 and p[2] == name:
-            return int(p[0], 16) & 0xFFFF
-    raise sim.SimError("symbol %s not in %s" % (name, elf))
 
 
 def avr_size(elf):

@@ -16,40 +16,16 @@ import os
 import subprocess
 import time
 
+from host.avr_config import compiled_config, compiled_settings_problem
 from host.targets import InProcessTarget, SerialLinkTarget, TargetError, open_serial_port, register
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def compiled_config():
-    """(preset, overrides) the firmware's params_gen.h was generated with."""
-    import json
-    path = os.path.join(ROOT, "firmware", "arduino", "src", "params_gen.h")
-    with open(path) as f:
-        for line in f:
-            if line.startswith("// CONFIG "):
-                c = json.loads(line[len("// CONFIG "):])
-                return c.get("preset"), c.get("overrides") or {}
-    return None, {}
 
 
 def check_compiled_settings(target_name, overrides):
-    """The firmware's settings are compiled in (firmware/arduino/src/params_gen.h): refuse
-    settings that differ from them instead of silently ignoring them."""
-    from shared_algos.params import Config
-    preset, built_over = compiled_config()
-    try:
-        want = Config(overrides or {}).as_dict()
-        have = (Config(built_over, preset=preset) if preset else Config(built_over)).as_dict()
-    except ValueError as e:
-        raise TargetError("%s: %s" % (target_name, e))
-    diff = sorted(k for k in want if want[k] != have.get(k))
-    if diff:
-        raise TargetError("%s runs the firmware built with its compiled configuration; these settings "
-                          "differ: %s (build the firmware for them: `python tools/gen_params_cpp.py` and "
-                          "`python tools/gen_tables_cpp.py` with the same --preset/--set options, then "
-                          "`make avr-build`; or use --target inprocess)"
-                          % (target_name, ", ".join("%s=%r" % (k, want[k]) for k in diff)))
+    """The firmware's settings are compiled in: refuse settings that differ (host.avr_config)."""
+    problem = compiled_settings_problem(target_name, overrides)
+    if problem:
+        raise TargetError(problem)
 
 
 class AvrSimTarget(SerialLinkTarget):

@@ -70,8 +70,10 @@ class AvrFlightTarget(LinkTarget):
     # -- the harness
     def open(self):
         from avrsim import sim
-        from host.target_avr import check_compiled_settings
-        check_compiled_settings(self.name, self.options.board_overrides)
+        from host.avr_config import compiled_settings_problem
+        problem = compiled_settings_problem(self.name, self.options.board_overrides)
+        if problem:
+            raise TargetError(problem)
         url = getattr(self.options, "board_mavlink_out", None)
         if url:
             from host.mavlink_link import MavlinkLinkError, open_link
