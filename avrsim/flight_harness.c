@@ -711,6 +711,20 @@ static void gpior0_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *p
 		step_end();
 }
 
+/* simavr 1.6 applies a fast-PWM OCR write only when the 16-bit value differs from the one before
+ * the LOW byte's write, which comes second: a change that leaves the low byte as it was (1196 ->
+ * 1324 us: 0x0957 -> 0x0A57 ticks) is lost until the next reconfiguration. The chip latches
+ * both bytes. On the high byte's write (the first) the harness flips the stored low byte, so the
+ * firmware's low-byte write that follows always reads as a change. */
+static const uint16_t SERVO_OCR_HIGH[4] = { 0x99, 0xA9, 0xAB, 0xAD };   /* OCR3AH, OCR4AH, OCR4BH, OCR4CH */
+
+static void ocr_high_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+	(void)param;
+	a->data[addr] = v;
+	a->data[addr - 1] ^= 0xFF;
+}
+
 static void no_sleep(struct avr_t *a, avr_cycle_count_t how_long) { (void)a; (void)how_long; }
 
 /* ---- the lockstep link ------------------------------------------------------------------------ */
@@ -881,6 +895,8 @@ static void wire(void)
 	avr_cycle_timer_register(avr, US(NEO6M_PERIOD_US), gps_fix_out, NULL);
 	avr_cycle_timer_register(avr, US(1000), gps_byte_out, NULL);
 	avr_register_io_write(avr, GPIOR0_ADDR, gpior0_write, NULL);
+	for (int k = 0; k < 4; k++)
+		avr_register_io_write(avr, SERVO_OCR_HIGH[k], ocr_high_write, NULL);
 }
 
 int main(int argc, char **argv)

@@ -3,9 +3,11 @@
 #                    runner and the simavr harness, into build/
 #   make avr-gen     regenerate the committed C++ headers (and shared_algos/tables_gen.py) from shared_algos
 #   make avr-bench   cycle benchmark on the simulated ATmega2560: table + out/avr-bench.json
+#   make avr-flight-bench  the FLIGHT firmware at its pins (echo range error, loop period and
+#                    jitter, echo -> servo latency, servo widths, SRAM, stack, TELEM): out/avr-flight-bench.json
 #   make avr-test    only the AVR tests (also part of `make test`)
 #   make hil-bench   table 5.2 over the serial HIL loop (literal and optimised builds): out/hil-bench.json
-.PHONY: avr-build avr-gen avr-bench avr-test avr-size
+.PHONY: avr-build avr-gen avr-bench avr-flight-bench avr-test avr-size
 
 AVR_MAKE = $(MAKE) -s -C firmware/arduino PY=$(abspath $(PY))
 
@@ -22,6 +24,9 @@ avr-gen: setup
 
 avr-bench: avr-build
 	$(PY) tools/avr_bench.py $(ARGS)
+
+avr-flight-bench: avr-build
+	$(PY) -m host.avr_flight_bench --json out/avr-flight-bench.json $(ARGS)
 
 avr-size: avr-build
 	$(AVR_MAKE) size

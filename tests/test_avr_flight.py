@@ -325,3 +325,13 @@ def test_fault_kinds_reach_avr_flight_through_the_pins():
     got = {f["kind"]: f["detected_s"] for f in m["faults"]}
     assert set(got) == {"sonar-dead", "i2c-nack", "gps-noise"}
     assert all(t is not None and 1.0 <= t <= 4.5 for t in got.values()), got
+
+
+def test_measurements_meet_the_targets_with_busy_inputs():
+    """host.avr_flight_bench on 3 s of changing ranges, sticks, IMU and GPS: every figure within
+    its issue-15 target (range p99 <= 2 cm, servo <= 5 us, SRAM <= 3072 B, TELEM rates 10 %)."""
+    from host import avr_flight_bench as B
+    r = B.measure(seconds=3.0, seed=7)
+    assert B.failures(r) == []
+    assert r["range_error_cm"]["n"] >= 150 and r["servo"]["pulses"] >= 500
+    assert r["loop"]["steps"] >= 55 and r["stack_bytes"] and r["stack_bytes"] < 8192 - r["sram_bytes"]
