@@ -190,26 +190,30 @@ class GlobalGrid:
 
     def _build_tables(self):
         s = self.settings
+        # built in locals (bytearrays), then kept: the generated tables load as read-only bytes
         # certainty added per local occupancy value (0..255)
-        self.inc_table = bytearray(256)
+        inc = bytearray(256)
         for o in range(s.occ_hit_min, 256):
             if s.hit_scaling == "share":
                 v = (o * s.hit_increment * 2 + 255) // 510
-                self.inc_table[o] = v if v >= 1 else 1
+                inc[o] = v if v >= 1 else 1
             else:
-                self.inc_table[o] = s.hit_increment
-        # transition table: _trans[(row << 4) | v] is the new certainty of a cell at v; rows 1..15
+                inc[o] = s.hit_increment
+        # transition table: trans[(row << 4) | v] is the new certainty of a cell at v; rows 1..15
         # add that increment (up to cert_max), _FREE_ROW takes free_decrement off (down to 0)
-        self._trans = bytearray(16 * (_FREE_ROW + 1))
+        trans = bytearray(16 * (_FREE_ROW + 1))
         for v in range(16):
             for n in range(1, 16):
-                self._trans[(n << 4) | v] = v + n if v + n <= s.cert_max else s.cert_max
-            self._trans[(_FREE_ROW << 4) | v] = v - s.free_decrement if v >= s.free_decrement else 0
+                trans[(n << 4) | v] = v + n if v + n <= s.cert_max else s.cert_max
+            trans[(_FREE_ROW << 4) | v] = v - s.free_decrement if v >= s.free_decrement else 0
         # a seen local cell's row of the transition table from its occ: a weak hit 0, a hit its
         # increment, a free cell _FREE_ROW (an unseen cell's is 0)
-        self._verdict = bytearray(256)
+        verdict = bytearray(256)
         for o in range(256):
-            self._verdict[o] = self.inc_table[o] if o >= s.occ_hit_min else (_FREE_ROW if o == 0 else 0)
+            verdict[o] = inc[o] if o >= s.occ_hit_min else (_FREE_ROW if o == 0 else 0)
+        self.inc_table = inc
+        self._trans = trans
+        self._verdict = verdict
 
     def reset(self, x_cm=0, y_cm=0):
         """Clear the grid and centre it on the vehicle's cell."""
@@ -303,7 +307,37 @@ class GlobalGrid:
         rows = self.local_rows
         cols = self.local_cols
         y_off = (cols // 2) << _Q
-        # bounding box of the rotated local grid: corners (f, l) in Q8 local cells
+        # what each local cell does to the global cells that fall into it: a row of the
+        # transition table (0: nothing; a hit: its increment; free: FREE_ROW), once per step;
+        # and the rectangle of local rows lr0..lr1, columns lc0..lc1 holding every touched cell
+        # (code != 0): the global cells falling outside it are left as they are, so only the
+        # cells that fall inside it are walked (the same writes as walking the whole grid)
+        code = self._code
+        occ = local_grid.occ
+        seen = local_grid.seen
+        verdict = self._verdict
+        lr0 = rows
+        lr1 = -1
+        lc0 = cols
+        lc1 = -1
+        li = 0
+        for lr in range(rows):
+            for lc in range(cols):
+                k = verdict[occ[li]] if seen[li] else 0
+                code[li] = k
+                li += 1
+                if k:
+                    if lr < lr0:
+                        lr0 = lr
+                    lr1 = lr
+                    if lc < lc0:
+                        lc0 = lc
+                    if lc > lc1:
+                        lc1 = lc
+        if lr1 < 0:
+            self.written = 0
+            return 0     # nothing touched: no global cell changes
+        # bounding box of the rotated rectangle: corners (f, l) in Q8 local cells
         rlo = size
         rhi = -1
         clo = size
@@ -311,8 +345,8 @@ class GlobalGrid:
         base_n = (centre << _Q) + (fq_n << 14)
         base_e = (centre << _Q) + (fq_e << 14)
         for k in range(4):   # no tuples: a step allocates nothing
-            f = rows << 8 if k & 1 else 0
-            lat = (cols // 2) << 8 if k & 2 else -((cols // 2) << 8)
+            f = (lr1 + 1) << 8 if k & 1 else lr0 << 8
+            lat = (lc1 + 1 - (cols >> 1)) << 8 if k & 2 else (lc0 - (cols >> 1)) << 8
             gr = (base_n + f * cs - lat * sn) >> _Q   # non-negative: size check in __init__
             gc = (base_e + f * sn + lat * cs) >> _Q
             if gr < rlo:
@@ -327,21 +361,13 @@ class GlobalGrid:
         clo = clo - 1 if clo > 0 else 0
         rhi = rhi + 1 if rhi < size - 1 else size - 1
         chi = chi + 1 if chi < size - 1 else size - 1
-        # what each local cell does to the global cells that fall into it: a row of the
-        # transition table (0: nothing; a hit: its increment; free: FREE_ROW), once per step
-        code = self._code
-        occ = local_grid.occ
-        seen = local_grid.seen
-        verdict = self._verdict
-        for li in range(rows * cols):
-            code[li] = verdict[occ[li]] if seen[li] else 0
         trans = self._trans
         cert = self.cert
         # Rotated terms, exactly linear in the row r and the column c:
         #   fwd(r, c) = rel_n(r)*cs + rel_e(c)*sn,  right(r, c) = -rel_n(r)*sn + rel_e(c)*cs + y_off
-        # with rel_n(r) = 256 r + n0, rel_e(c) = 256 c + e0. A cell maps into the local grid when
-        # 0 <= fwd < rows << Q and 0 <= right < cols << Q: per row one run of columns, found by
-        # floor divisions; only the run is walked, two additions per cell.
+        # with rel_n(r) = 256 r + n0, rel_e(c) = 256 c + e0. A cell maps into the rectangle when
+        # lr0 << Q <= fwd < (lr1 + 1) << Q and lc0 << Q <= right < (lc1 + 1) << Q: per row one
+        # run of columns, found by floor divisions; only the run is walked, two additions per cell.
         n0 = _QHALF - fq_n - (centre << 8)
         e0 = _QHALF - fq_e - (centre << 8)
         df = sn << 8
@@ -351,8 +377,8 @@ class GlobalGrid:
         ya = -((rlo << 8) + n0) * sn + e0 * cs + y_off   # right at (rlo, column 0)
         lo = self._run_lo
         hi = self._run_hi
-        _axis_runs(lo, hi, 0, fa, dy, df, (rows << _Q) - 1, nrows)
-        _axis_runs(lo, hi, nrows, ya, -df, dy, (cols << _Q) - 1, nrows)
+        _axis_runs(lo, hi, 0, fa - (lr0 << _Q), dy, df, ((lr1 + 1 - lr0) << _Q) - 1, nrows)
+        _axis_runs(lo, hi, nrows, ya - (lc0 << _Q), -df, dy, ((lc1 + 1 - lc0) << _Q) - 1, nrows)
         log = self.log
         room = len(log) - size   # a row fits after this many entries
         n = 0
