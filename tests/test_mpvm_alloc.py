@@ -8,11 +8,12 @@ and every float stage's figure is asserted to stay within the bound docs/api.md 
 
 Collections per second at 20 Hz = 20 x the bytes of one board step (BoardEndpoint.feed of a
 SENSOR frame) / the heap the HIL app leaves free on a Pico (PICO_HIL_FREE_BYTES). The pause of one
-collection is not measured here: this VM grows its heap on demand (past 100 MB once the modules
-are compiled from source) and collects only between runPython calls, so it cannot hold a heap of
-a Pico's size (docs/api.md).
+collection is measured by test_pause_of_one_collection on the .mpy deploy, whose live data is a
+Pico's; this VM adds heap areas on demand, so its heap is not a Pico's size (docs/api.md).
 """
 import json
+
+import pytest
 
 PICO_HEAP_BYTES = 190 * 1024     # a Pico's GC heap (docs/firmware-micropython.md)
 PICO_HIL_FREE_BYTES = PICO_HEAP_BYTES - 134451   # HIL app after 1000 loops: 131.3 KiB (docs/firmware-micropython.md)
@@ -127,3 +128,77 @@ def test_heap_bytes_per_call_of_every_stage(micropython):
         assert b[name] == 0, (name, b[name])
     for name, bound in FLOAT_BOUND_BYTES.items():
         assert 0 < b[name] <= bound, (name, b[name], bound)
+
+
+PICO_PER_VM = 28.0   # host/pico_estimate.py: the Pico took about 28 times the VM's time (issue 19)
+PAUSE_SCRIPT = r'''
+import sys, gc, js
+sys.path.insert(0, '/lib/build/lib')
+#%% step
+from shared_algos import protocol as P
+from shared_algos.endpoint import BoardEndpoint
+ep = BoardEndpoint()
+m = P.Message(P.MSG_SENSOR)
+m.imu_flags = P.IMU_VALID | 3
+m.accel_raw = [200, -100, 16300]
+m.rc_us = [1500, 1508, 1400, 1508, 2000, 0, 0, 0]
+m.sonar_fresh = 0x7FF
+m.range_cm = [0, 300, 0, 250, 0, 400, 0, 0, 120, 0, 0]
+FRAMES = []
+for k in range(40):
+    m.t_us = 50000 * (k + 1)
+    FRAMES.append(P.frame(P.MSG_SENSOR, k, P.pack_payload(m)))
+pn = js.performance.now
+pauses = []
+n = 0
+def garbage():
+    global n
+    for k in range(20):   # one second of board steps at 20 Hz
+        ep.feed(FRAMES[n % 40], 50000 * (n + 1))
+        n += 1
+''' + "".join(r'''
+#%% step
+garbage()
+#%% step
+t0 = pn()
+gc.collect()
+t1 = pn()
+pauses.append(t1 - t0)
+''' for _ in range(12)) + r'''
+#%% step
+import json
+pauses.sort()
+print("PAUSE " + json.dumps({"median_ms": pauses[len(pauses) // 2], "min_ms": pauses[0], "max_ms": pauses[-1],
+                             "live_bytes": gc.mem_alloc(), "pauses": pauses}))
+'''
+
+
+def test_pause_of_one_collection(tmp_path):
+    """The pause of one collection of the HIL app's heap: the .mpy deploy (its bytecode lives in
+    the heap, as on a Pico without frozen modules) in the VM, a second of board steps (20
+    BoardEndpoint.feed) between collections, then one gc.collect() at the start of a runPython
+    call (where this port collects: mphost/vm_session.mjs), timed with node's clock; 12 times.
+    This port has already freed the previous call's garbage there, so the pause is the mark of
+    what is live and the sweep: what a Pico pays whatever the garbage. The VM's heap is not of a
+    Pico's size (the port adds heap areas on demand); the live data is the Pico's (.mpy). The
+    Pico figure is an estimate at the step's calibration ratio (a collection is C, not bytecode:
+    read it as its order of magnitude)."""
+    import os
+    import subprocess
+    from mphost import flash as F
+    from mphost import vm as mpvm
+    if not mpvm.available():
+        pytest.fail("MicroPython VM not installed: run `make setup`")
+    build = F.build(str(tmp_path / "build"))
+    script = tmp_path / "pause.py"
+    script.write_text(PAUSE_SCRIPT)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run(["node", os.path.join(root, "mphost", "vm_session.mjs"), str(script), build],
+                          cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    fig = json.loads([ln for ln in proc.stdout.splitlines() if ln.startswith("PAUSE ")][0][len("PAUSE "):])
+    print("\ncollection in the VM: median %.3f ms (min %.3f, max %.3f) with %d B live; Pico estimate about "
+          "%.1f ms (x %.0f)" % (fig["median_ms"], fig["min_ms"], fig["max_ms"], fig["live_bytes"],
+                                fig["median_ms"] * PICO_PER_VM, PICO_PER_VM))
+    assert 100 * 1024 < fig["live_bytes"] < PICO_HEAP_BYTES   # the HIL app is loaded, within a Pico's heap
+    assert len(fig["pauses"]) == 12
