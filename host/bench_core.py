@@ -5,11 +5,11 @@
 
 Both implementations run in the same process on the same inputs with the same number of calls:
 a seeded flight state (the vehicle moving north through a field of obstacles, the global grid
-built up over 300 steps), then per stage R rounds, each N calls of the literal chain followed by
-N calls of the optimised one, so both see the same machine load. Reported: the minimum and the
-median of each, and the ratio of the minima (the least disturbed figures of each).
+built up over 300 steps), then per stage R rounds, each N calls of one chain and N calls of the
+other, the literal one first in even rounds and the optimised one first in odd rounds, so both
+see the same machine load. Reported: the minimum and the median of each, and the ratio of the
+minima (the least disturbed figures of each).
 """
-import argparse
 import json
 import math
 import os
@@ -19,6 +19,7 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+from host.cli_types import OneLineParser, number  # noqa: E402
 from shared_algos import protocol as P  # noqa: E402
 from shared_algos.ahrs import Ahrs  # noqa: E402
 from shared_algos.global_grid import GlobalGrid  # noqa: E402
@@ -121,14 +122,19 @@ def stage_calls(chain, inputs):
 
 
 def interleaved(calls_a, calls_b, n, repeat):
-    """Per stage, ``repeat`` rounds; in each round n calls of chain a then n of chain b, so both
-    see the same machine load. Returns ({stage: [us per call, ...]} for a, the same for b)."""
+    """Per stage, ``repeat`` rounds; in each round n calls of chain a and n of chain b (a first in
+    even rounds, b first in odd ones), so both see the same machine load. Returns ({stage: [us
+    per call, ...]} for a, the same for b)."""
     ta = dict((s, []) for s in STAGES)
     tb = dict((s, []) for s in STAGES)
-    for _ in range(repeat):
+    for k in range(repeat):
         for s in STAGES:
-            ta[s].append(_call_us(calls_a[s], n))
-            tb[s].append(_call_us(calls_b[s], n))
+            if k % 2 == 0:
+                ta[s].append(_call_us(calls_a[s], n))
+                tb[s].append(_call_us(calls_b[s], n))
+            else:
+                tb[s].append(_call_us(calls_b[s], n))
+                ta[s].append(_call_us(calls_a[s], n))
     return ta, tb
 
 
@@ -160,14 +166,14 @@ def pipeline_step_us(inputs, n, repeat):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog="python tools/bench_core.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", metavar="OUT", nargs="?", const=os.path.join(ROOT, "out", "bench-core.json"),
-                    help="also write the figures as JSON (default out/bench-core.json)")
-    ap.add_argument("--steps", type=int, default=20, help="timed calls per stage, chain and round")
-    ap.add_argument("--repeat", type=int, default=7, help="interleaved rounds (min and median reported)")
+                    help="also write the figures as JSON (default none; OUT defaults to out/bench-core.json)")
+    ap.add_argument("--steps", type=number(1, 100000, integer=True), default=20,
+                    help="timed calls per stage, chain and round (default 20)")
+    ap.add_argument("--repeat", type=number(1, 1000, integer=True), default=7,
+                    help="interleaved rounds, min and median reported (default 7)")
     a = ap.parse_args(argv)
-    if a.steps < 1 or a.repeat < 1:
-        ap.error("--steps and --repeat must be at least 1")
     cfg = Config()
     inputs = flight_inputs()
     lit_calls, lit_occ = stage_calls(LiteralChain(cfg), inputs)

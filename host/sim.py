@@ -38,6 +38,9 @@ from host.vehicle import Multicopter, VehicleSettings, VehicleState
 from host.world import load_world
 
 MODE_LABELS = P.MODE_NAMES + ("lost",)
+# json.dumps's output for the steps.jsonl rows, without its check for circular references (a
+# row holds numbers, strings and lists of numbers only)
+_ROW_JSON = json.JSONEncoder(check_circular=False)
 FENCE_CHOICES = ("world", "off")
 
 
@@ -435,7 +438,7 @@ class Simulator:
             if self.faults.faults:
                 row["faults_active"] = self.faults.active_texts(round(t_end_s - 1.0 / self.cfg.rate_hz, 6))
                 row["faults_flagged"] = self.faults.flagged_at(t_end_s)
-            log.write(json.dumps(row) + "\n")
+            log.write(_ROW_JSON.encode(row) + "\n")
 
     def _flight_ended(self, tally, clear):
         """A collision (clearance below the radius), the goal, or leaving the bounds ends it."""

@@ -1,12 +1,19 @@
-"""Simulator speed: the thesis flight with the host's fast code and with its reference code, in turn.
+"""Simulator speed: the thesis flight with the host's fast code, its reference code and (optionally)
+the code of an earlier revision, in turn.
 
-    python -m host.sim_bench [--world thesis] [--targets inprocess,virtual] [--runs 3] [--json]
-                                                                          (make bench-sim)
+    python -m host.sim_bench [--world thesis] [--targets inprocess,virtual] [--runs 3]
+                             [--baseline REV] [--json]                    (make bench-sim)
 
-Each run flies ``python -m host sim --world W --target T --json`` as its own process twice: once
-as it is and once with ``--reference`` (the vehicle's Pid objects, the pure-Python frame CRC,
-every obstacle in each world query), alternating which goes first, so that both see the same
-machine. Per target and variant it prints the medians over the runs of:
+Each run flies ``python -m host sim --world W --target T --json`` as its own process, once per
+variant, rotating which goes first, so that all see the same machine:
+
+- ``fast``: as it is (host.native's C kernels where they are built);
+- ``reference``: with ``--reference`` (the vehicle's Pid objects, the numpy ray cast and sonar
+  draws, the pure-Python frame CRC, every obstacle in each world query);
+- ``baseline`` (with ``--baseline REV``): the checkout of git revision REV (``git archive`` into
+  a temporary folder), flown by the same Python: the previous code, side by side.
+
+Per target and variant it prints the medians over the runs of:
 
 - the real-time factor of the loop alone (``realtime_factor``: simulated time / the loop's wall
   time) and the loop's wall time;
@@ -14,16 +21,18 @@ machine. Per target and variant it prints the medians over the runs of:
   sensors, the target opened and answering) and the whole process's wall time;
 - each part's mean wall time per control step (``loop_us_per_step``, host/part_timer.py);
 
-and per target the ratio reference / fast of the loop time, run by run (median). The two
-variants must fly the same trajectory: their steps.jsonl (every step's state, commands and
-ranges) must be identical line for line, in every run. The run fails (exit 1) when they differ
-or a flight fails to run. The board's wall-clock timeouts (BOARD_SETTINGS) are set out of reach,
+and per target the ratio of each other variant's loop time to the fast one's, run by run
+(median). Every variant must fly the same trajectory: their steps.jsonl (every step's state,
+commands and ranges) must be identical line for line, in every run. The run fails (exit 1) when
+they differ or a flight fails to run. (A revision without per-part figures shows none.) The board's wall-clock timeouts (BOARD_SETTINGS) are set out of reach,
 so that a busy machine delaying the virtual board cannot change its flight.
 """
+import io
 import json
 import os
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 
@@ -31,20 +40,22 @@ from host.cli_types import EXIT_BAD_INPUT, OneLineParser, number
 from host.part_timer import PARTS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-VARIANTS = ("fast", "reference")
+VARIANTS = ("fast", "reference")    # and "baseline" with --baseline
 # the board's wall-clock timeouts out of reach: a busy machine that delays the virtual board
 # must not change its flight (the comparison is about the host's code); no cost of their own
 BOARD_SETTINGS = ("pipeline.watchdog_timeout_us=5000000", "pipeline.sonar_stale_us=10000000")
 
 
-def fly(world, target, reference, out_dir):
-    """One `sim` process; returns (metrics, process wall s, the steps.jsonl step lines)."""
+def fly(world, target, reference, out_dir, root=ROOT):
+    """One `sim` process of the checkout at ``root``; returns (metrics, process wall s, the
+    steps.jsonl step lines)."""
     cmd = [sys.executable, "-m", "host", "sim", "--world", world, "--target", target, "--json",
            "--quiet", "--no-plot", "--out", out_dir] + (["--reference"] if reference else [])
     for kv in BOARD_SETTINGS:
         cmd += ["--set", kv]
+    env = dict(os.environ, PYTHONPATH=root)
     t0 = time.monotonic()
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     wall = time.monotonic() - t0
     try:
         metrics = json.loads(r.stdout)
@@ -62,33 +73,53 @@ def _median(xs):
     return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
-def run(world, targets, runs):
-    """{target: {"fast"|"reference": [per-run figures], "loop_ratio": [...], "identical": bool}}."""
+def export_revision(rev, dest):
+    """The checkout of git revision ``rev`` under dest (git archive); returns its folder. Raises
+    RuntimeError naming the revision when git cannot produce it."""
+    r = subprocess.run(["git", "-C", ROOT, "archive", "--format=tar", rev], capture_output=True)
+    if r.returncode != 0:
+        raise RuntimeError("--baseline %s: git archive failed: %s"
+                           % (rev, (r.stderr.decode("utf-8", "replace").strip() or "?").splitlines()[-1]))
+    folder = os.path.join(dest, "baseline")
+    with tarfile.open(fileobj=io.BytesIO(r.stdout)) as tar:
+        tar.extractall(folder)
+    return folder
+
+
+def _figures(m, wall):
+    return {"realtime_factor": m["realtime_factor"], "loop_s": m["wall_time_s"],
+            "startup_s": m["startup_s"], "process_s": round(wall, 3), "steps": m["steps"],
+            "flight_time_s": m["flight_time_s"], "loop_us_per_step": m.get("loop_us_per_step")}
+
+
+def run(world, targets, runs, baseline_root=None):
+    """{target: {variant: [per-run figures], "loop_ratio": {variant: [...]}, "identical": bool}};
+    the variants are VARIANTS, and "baseline" (the checkout at ``baseline_root``) when given."""
+    variants = VARIANTS + (("baseline",) if baseline_root else ())
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for target in targets:
-            res = {v: [] for v in VARIANTS}
-            res["loop_ratio"] = []
+            res = {v: [] for v in variants}
+            res["loop_ratio"] = {v: [] for v in variants[1:]}
             res["identical"] = True
             first_steps = None
             for k in range(runs):
-                order = VARIANTS if k % 2 == 0 else VARIANTS[::-1]
+                order = variants[k % len(variants):] + variants[:k % len(variants)]
                 got = {}
                 for v in order:
                     d = os.path.join(tmp, "%s-%s-%d" % (target, v, k))
-                    m, wall, steps = fly(world, target, v == "reference", d)
+                    root = baseline_root if v == "baseline" else ROOT
+                    m, wall, steps = fly(world, target, v == "reference", d, root=root)
                     if m["end_reason"] in ("target_timeout", "target_error"):
                         raise RuntimeError("%s %s: %s" % (target, v, m["failure"]))
                     got[v] = m
-                    res[v].append({"realtime_factor": m["realtime_factor"], "loop_s": m["wall_time_s"],
-                                   "startup_s": m["startup_s"], "process_s": round(wall, 3),
-                                   "steps": m["steps"], "flight_time_s": m["flight_time_s"],
-                                   "loop_us_per_step": m["loop_us_per_step"]})
+                    res[v].append(_figures(m, wall))
                     if first_steps is None:
                         first_steps = steps
                     elif steps != first_steps:
                         res["identical"] = False
-                res["loop_ratio"].append(got["reference"]["wall_time_s"] / max(got["fast"]["wall_time_s"], 1e-9))
+                for v in variants[1:]:
+                    res["loop_ratio"][v].append(got[v]["wall_time_s"] / max(got["fast"]["wall_time_s"], 1e-9))
             out[target] = res
     return out
 
@@ -97,31 +128,38 @@ def summary(res):
     """Medians per target and variant (the figures the table prints)."""
     out = {}
     for target, r in res.items():
-        t = {"identical": r["identical"], "loop_ratio_ref_over_fast": round(_median(r["loop_ratio"]), 2)}
-        for v in VARIANTS:
+        variants = [v for v in r if v not in ("loop_ratio", "identical")]
+        t = {"identical": r["identical"], "variants": variants,
+             "loop_ratio_over_fast": {v: round(_median(x), 2) for v, x in r["loop_ratio"].items()}}
+        t["loop_ratio_ref_over_fast"] = t["loop_ratio_over_fast"]["reference"]
+        for v in variants:
             rows = r[v]
             t[v] = {k: round(_median([x[k] for x in rows]), 3)
                     for k in ("realtime_factor", "loop_s", "startup_s", "process_s")}
             t[v]["steps"] = rows[0]["steps"]
             t[v]["flight_time_s"] = rows[0]["flight_time_s"]
-            t[v]["loop_us_per_step"] = {p: round(_median([x["loop_us_per_step"][p] for x in rows]), 1)
-                                        for p in PARTS}
+            parts = [x["loop_us_per_step"] for x in rows]
+            t[v]["loop_us_per_step"] = None if None in parts else {
+                p: round(_median([x[p] for x in parts]), 1) for p in PARTS}
         out[target] = t
     return out
 
 
-def table(world, runs, summ):
-    lines = ["%s world, medians of %d runs (fast and reference alternate within a run)" % (world, runs),
+def table(world, runs, summ, baseline=None):
+    lines = ["%s world, medians of %d runs (the variants take turns within a run)%s"
+             % (world, runs, "; baseline = revision %s" % baseline if baseline else ""),
              "%-10s %-9s %7s %7s %8s %9s | per step, us: %s"
              % ("target", "variant", "rt x", "loop s", "start s", "process s", " ".join("%8s" % p for p in PARTS))]
     for target, t in summ.items():
-        for v in VARIANTS:
+        for v in t["variants"]:
             f = t[v]
+            parts = f["loop_us_per_step"]
             lines.append("%-10s %-9s %7.1f %7.3f %8.3f %9.3f |               %s"
                          % (target, v, f["realtime_factor"], f["loop_s"], f["startup_s"], f["process_s"],
-                            " ".join("%8.1f" % f["loop_us_per_step"][p] for p in PARTS)))
-        lines.append("%-10s loop time reference / fast: %.2fx; %d steps, %.1f s of flight; trajectories %s"
-                     % (target, t["loop_ratio_ref_over_fast"], t["fast"]["steps"], t["fast"]["flight_time_s"],
+                            " ".join("%8.1f" % parts[p] for p in PARTS) if parts else "(none)"))
+        ratios = ", ".join("%s / fast %.2fx" % (v, x) for v, x in t["loop_ratio_over_fast"].items())
+        lines.append("%-10s loop time %s; %d steps, %.1f s of flight; trajectories %s"
+                     % (target, ratios, t["fast"]["steps"], t["fast"]["flight_time_s"],
                         "identical" if t["identical"] else "DIFFER"))
     return "\n".join(lines)
 
@@ -133,6 +171,8 @@ def main(argv=None):
                     help="comma-separated targets (default inprocess,virtual)")
     ap.add_argument("--runs", type=number(1, 50, integer=True), default=3,
                     help="runs per target, each flying both variants (1..50, default 3)")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="also fly the code of git revision REV, side by side (default none)")
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     a = ap.parse_args(argv)
     targets = [t for t in a.targets.split(",") if t]
@@ -147,12 +187,20 @@ def main(argv=None):
     except WorldError as e:
         sys.stderr.write("error: %s\n" % e)
         return EXIT_BAD_INPUT
-    try:
-        summ = summary(run(a.world, targets, a.runs))
-    except RuntimeError as e:
-        sys.stderr.write("error: %s\n" % e)
-        return 1
-    print(json.dumps({"world": a.world, "runs": a.runs, "targets": summ}) if a.json else table(a.world, a.runs, summ))
+    world = os.path.abspath(a.world) if os.path.exists(a.world) else a.world   # a baseline runs elsewhere
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            root = export_revision(a.baseline, tmp) if a.baseline else None
+        except RuntimeError as e:
+            sys.stderr.write("error: %s\n" % e)
+            return EXIT_BAD_INPUT
+        try:
+            summ = summary(run(world, targets, a.runs, root))
+        except RuntimeError as e:
+            sys.stderr.write("error: %s\n" % e)
+            return 1
+    print(json.dumps({"world": a.world, "runs": a.runs, "baseline": a.baseline, "targets": summ}) if a.json
+          else table(a.world, a.runs, summ, a.baseline))
     return 0 if all(t["identical"] for t in summ.values()) else 1
 
 

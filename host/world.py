@@ -22,6 +22,8 @@ import os
 
 import numpy as np
 
+from host import native
+
 DEFAULT_ORIGIN = {"lat_deg": 24.9681, "lon_deg": 121.1944, "alt_m": 150.0}  # NCU campus, Taoyuan
 DEFAULT_TIME_LIMIT_S = 120.0
 BUILTIN_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "worlds")
@@ -218,7 +220,10 @@ class World:
         the point's cell of the index: the same number as over all of them."""
         if self._index is None:
             return _clearance(x_m, y_m, self._everything)
-        return _clearance_few(x_m, y_m, self._index.near_point(x_m, y_m))
+        obs = self._index.near_point(x_m, y_m)
+        if self._kernels is not None:
+            return self._kernels.sk_clearance(x_m, y_m, *obs.c_clearance_arrays())
+        return _clearance_few(x_m, y_m, obs)
 
     def clearance_grid(self, xs, ys):
         """Clearance at every point of a grid (xs: (X,), ys: (Y,)) -> (X, Y) array; negative
@@ -265,6 +270,8 @@ class World:
         """Answer the queries through the obstacle index (default) or, with False, over every
         obstacle (the reference: the same numbers, slower)."""
         self._index = _ObstacleIndex(self) if enabled else None
+        # with the index, the C clearance (host.native's sk_clearance: _clearance_few's numbers)
+        self._kernels = native.kernels() if enabled else None
 
     # --- serialisation ---------------------------------------------------------------------
     def to_dict(self):
@@ -311,6 +318,20 @@ class _Obstacles:
             self._c_keep = keep
             got = self._c_arrays = (keep[0].ctypes.data, len(keep[0]), keep[1].ctypes.data,
                                     keep[2].ctypes.data, keep[3].ctypes.data, len(keep[1]))
+        return got
+
+    def c_clearance_arrays(self):
+        """(circles, nc, side rows, ns, polygon points, polygon starts, npoly) for the C
+        clearance (host.native): addresses of C arrays kept alive by this set, and counts."""
+        got = getattr(self, "_c_clearance", None)
+        if got is None:
+            circ = np.array(self.circle_rows, dtype=np.float64).reshape(-1, 3)
+            rows = np.array(self.segment_rows, dtype=np.float64).reshape(-1, 5)
+            pts = np.array([xy for poly in self.polygons for xy in poly], dtype=np.float64).reshape(-1, 2)
+            starts = np.cumsum([0] + [len(poly) for poly in self.polygons]).astype(np.intc)
+            self._c_clearance_keep = (circ, rows, pts, starts)
+            got = self._c_clearance = (circ.ctypes.data, len(circ), rows.ctypes.data, len(rows),
+                                       pts.ctypes.data, starts.ctypes.data, len(self.polygons))
         return got
 
     def _rows(self):

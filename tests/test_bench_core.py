@@ -22,10 +22,23 @@ def test_bench_core_reports_min_and_median_of_both_chains(tmp_path, capsys):
     assert "full_step" in capsys.readouterr().out
 
 
-def test_interleaved_gives_both_chains_the_same_calls():
+def test_interleaved_gives_both_chains_the_same_calls_taking_turns_to_go_first():
     calls = {"a": [], "b": []}
-    ca = dict((s, (lambda s=s: calls["a"].append(s))) for s in bench_core.STAGES)
-    cb = dict((s, (lambda s=s: calls["b"].append(s))) for s in bench_core.STAGES)
+    order = []
+    ca = dict((s, (lambda s=s: (calls["a"].append(s), order.append("a")))) for s in bench_core.STAGES)
+    cb = dict((s, (lambda s=s: (calls["b"].append(s), order.append("b")))) for s in bench_core.STAGES)
     ta, tb = bench_core.interleaved(ca, cb, 4, 3)
     assert calls["a"] == calls["b"] and len(calls["a"]) == 4 * 3 * len(bench_core.STAGES)
     assert all(len(ta[s]) == len(tb[s]) == 3 for s in bench_core.STAGES)
+    per_stage = 8   # 4 calls of each chain per stage and round
+    first = [order[k * per_stage * len(bench_core.STAGES)] for k in range(3)]
+    assert first == ["a", "b", "a"]
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    try:
+        rc = bench_core.main(["--steps", "0"])
+    except SystemExit as e:
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--steps" in err, err

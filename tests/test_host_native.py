@@ -67,6 +67,21 @@ def test_c_ray_cast_finds_the_numpy_nearest_echo(kernels):
     assert hits > 50     # the poses do see obstacles (72 echoes from these 400)
 
 
+def test_c_clearance_is_the_python_clearance(kernels):
+    from host.world import _clearance, _clearance_few
+    for w in _worlds():
+        # random points, and the centre of each polygon (the generator's are convex: inside)
+        centres = [(float(p[:, 0].mean()), float(p[:, 1].mean()), 0.0) for p in w.polygons]
+        inside = 0
+        for x, y, _yaw in _poses(w, 300, 5) + centres:
+            obs = w._index.near_point(x, y)
+            got = kernels.sk_clearance(x, y, *obs.c_clearance_arrays())
+            assert got == _clearance_few(x, y, obs) == _clearance(x, y, w._everything), (w.name, x, y)
+            assert w.clearance_m(x, y) == got
+            inside += got < 0.0
+        assert inside >= len(centres), w.name
+
+
 def test_c_flood_fill_agrees_with_the_numpy_one(kernels):
     for w in _worlds():
         grid = G._room_grid(w, G.CHECK_CELL_M)

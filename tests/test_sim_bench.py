@@ -27,8 +27,19 @@ def test_the_bench_flies_both_variants_the_same_and_reports_each_part(tmp_path, 
         assert f["loop_us_per_step"]["board"] > 0.0 and f["loop_us_per_step"]["vehicle"] > 0.0
 
 
+def test_a_baseline_revision_flies_beside_the_fast_code(tmp_path, capsys):
+    world = tmp_path / "one-tree.json"
+    world.write_text(json.dumps(ONE_TREE))
+    assert sim_bench.main(["--world", str(world), "--targets", "inprocess", "--runs", "1",
+                           "--baseline", "HEAD", "--json"]) == 0
+    t = json.loads(capsys.readouterr().out)["targets"]["inprocess"]
+    assert t["variants"] == ["fast", "reference", "baseline"] and t["identical"] is True
+    assert t["baseline"]["steps"] == t["fast"]["steps"] > 100
+    assert t["loop_ratio_over_fast"]["baseline"] > 0.0
+
+
 def _fake_fly(differ):
-    def fly(world, target, reference, out_dir):
+    def fly(world, target, reference, out_dir, root=None):
         m = {"realtime_factor": 50.0, "wall_time_s": 1.0, "startup_s": 0.5, "steps": 2,
              "flight_time_s": 0.1, "loop_us_per_step": dict.fromkeys(PARTS, 1.0), "end_reason": "goal"}
         steps = ['{"t_s": 0.05, "x_m": %s}\n' % ("0.1" if reference and differ else "0.0")]
@@ -47,7 +58,8 @@ def test_a_flight_that_differs_fails_the_bench(monkeypatch, capsys):
 
 @pytest.mark.parametrize("args, message", [(["--runs", "0"], "argument --runs: must be in [1, 50], got 0"),
                                            (["--targets", "warp"], "--targets: unknown target 'warp'"),
-                                           (["--world", "atlantis"], "world atlantis: no such file")])
+                                           (["--world", "atlantis"], "world atlantis: no such file"),
+                                           (["--baseline", "no-such-rev"], "--baseline no-such-rev: git archive failed")])
 def test_bad_arguments_are_one_line_errors(args, message, capsys):
     try:
         rc = sim_bench.main(args)

@@ -10,6 +10,7 @@
  *   from the sonars' numpy Generator through its bit generator with numpy's own distribution
  *   functions (libnpyrandom, linked when numpy ships it: SK_NPYRANDOM), so the random stream
  *   is the one the Python draws;
+ * - sk_clearance: World.clearance_m over a set of obstacles (host/world.py _clearance_few);
  * - sk_reaches: the flood fill of host/generator.py _reaches (no floating point at all).
  *
  * Built with -ffp-contract=off (no fused multiply-add) and -fno-builtin (every maths function
@@ -278,6 +279,56 @@ void sk_sonar_readings(bitgen_t *bg, const double *nearest_cm, int nsonars, cons
     }
 }
 #endif
+
+/* host/world.py _point_in_polygon: the crossing test on polygon k of npts points (x, y pairs) */
+static int point_in_polygon(double x, double y, const double *pts, int npts)
+{
+    int inside = 0, i;
+    for (i = 0; i < npts; i++) {
+        double x1 = pts[2 * i], y1 = pts[2 * i + 1];
+        int j = (i + 1) % npts;
+        double x2 = pts[2 * j], y2 = pts[2 * j + 1];
+        if (((y1 > y) != (y2 > y)) && x < x1 + (y - y1) * (x2 - x1) / (y2 - y1))
+            inside = !inside;
+    }
+    return inside;
+}
+
+/* World.clearance_m at (x, y) over circles (nc x 3), polygon sides (ns x 5: start x, y,
+ * direction x, y, squared length) and polygons (npoly, points from poly_pts + 2 * poly_start[k],
+ * poly_start[npoly] = all points): the nearest surface, negative inside a polygon. */
+double sk_clearance(double x, double y, const double *circ, int nc, const double *seg, int ns,
+                    const double *poly_pts, const int *poly_start, int npoly)
+{
+    double best = INFINITY;
+    int j;
+    for (j = 0; j < nc; j++) {
+        double d = hypot(circ[3 * j] - x, circ[3 * j + 1] - y) - circ[3 * j + 2];
+        if (d < best)
+            best = d;
+    }
+    if (ns > 0) {
+        double dseg = INFINITY;
+        for (j = 0; j < ns; j++) {
+            const double *r = seg + 5 * j;
+            double t = ((x - r[0]) * r[2] + (y - r[1]) * r[3]) / r[4];
+            double d;
+            t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+            d = hypot(r[0] + t * r[2] - x, r[1] + t * r[3] - y);
+            if (d < dseg)
+                dseg = d;
+        }
+        for (j = 0; j < npoly; j++) {
+            if (point_in_polygon(x, y, poly_pts + 2 * poly_start[j], poly_start[j + 1] - poly_start[j])) {
+                dseg = -dseg;
+                break;
+            }
+        }
+        if (dseg < best)
+            best = dseg;
+    }
+    return best;
+}
 
 /* Do the free cells 4-connected to start (row-major nx x ny, start = i * ny + j) include a
  * goal cell? 1 yes, 0 no (also when start is not free), -1 out of memory. */
