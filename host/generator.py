@@ -15,6 +15,7 @@ stream, so ``generate(kind, seed)`` is a pure function of its arguments.
 import json
 import math
 import os
+import weakref
 
 import numpy as np
 
@@ -338,7 +339,19 @@ def wide_path_exists(world, width_m=PATH_WIDTH_M, cell_m=CHECK_CELL_M):
 
 def _room_grid(world, cell_m):
     """(room, goal, start) on a cell_m grid: room = each cell centre's distance to the nearest
-    obstacle or bound, goal = the cells in the goal circle, start = the start's cell index."""
+    obstacle or bound, goal = the cells in the goal circle, start = the start's cell index.
+    Kept per world while it lives (its geometry never changes), so the generator's check and
+    passage_width_m share one; callers must not change the arrays."""
+    cache = _ROOM_GRIDS.setdefault(world, {})
+    if cell_m not in cache:
+        cache[cell_m] = _compute_room_grid(world, cell_m)
+    return cache[cell_m]
+
+
+_ROOM_GRIDS = weakref.WeakKeyDictionary()   # World -> {cell_m: (room, goal, start)}
+
+
+def _compute_room_grid(world, cell_m):
     xs = np.arange(world.x_min + cell_m / 2, world.x_max, cell_m)
     ys = np.arange(world.y_min + cell_m / 2, world.y_max, cell_m)
     clear = world.clearance_grid(xs, ys)

@@ -227,7 +227,22 @@ class World:
 
     def clearance_grid(self, xs, ys):
         """Clearance at every point of a grid (xs: (X,), ys: (Y,)) -> (X, Y) array; negative
-        inside obstacles. Used by the generator's path check and the plot."""
+        inside obstacles. Used by the generator's path check and the plot. By the C kernel
+        sk_clearance_grid (the same numbers) where host.native has it."""
+        if self._kernels is not None:
+            return self._clearance_grid_native(np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64))
+        return self._clearance_grid_numpy(xs, ys)
+
+    def _clearance_grid_native(self, xs, ys):
+        xs = np.ascontiguousarray(xs)
+        ys = np.ascontiguousarray(ys)
+        out = np.empty((len(xs), len(ys)))
+        circ, nc, _rows, _ns, pts, starts, npoly = self._everything.c_clearance_arrays()
+        self._kernels.sk_clearance_grid(xs.ctypes.data, len(xs), ys.ctypes.data, len(ys), circ, nc, pts,
+                                        starts, npoly, out.ctypes.data)
+        return out
+
+    def _clearance_grid_numpy(self, xs, ys):
         px, py = np.meshgrid(xs, ys, indexing="ij")
         best = np.full(px.shape, np.inf)
         for cx, cy, r in self.circles:

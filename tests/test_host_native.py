@@ -82,6 +82,16 @@ def test_c_clearance_is_the_python_clearance(kernels):
         assert inside >= len(centres), w.name
 
 
+def test_c_clearance_grid_is_the_numpy_grid(kernels):
+    for w in _worlds():
+        xs = np.arange(w.x_min - 1.0, w.x_max + 1.0, 0.37)
+        ys = np.arange(w.y_min - 1.0, w.y_max + 1.0, 0.29)
+        got = w.clearance_grid(xs, ys)
+        want = w._clearance_grid_numpy(xs, ys)
+        assert got.shape == want.shape == (len(xs), len(ys))
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want)), w.name
+
+
 def test_c_flood_fill_agrees_with_the_numpy_one(kernels):
     for w in _worlds():
         grid = G._room_grid(w, G.CHECK_CELL_M)

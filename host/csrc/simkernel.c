@@ -11,6 +11,7 @@
  *   functions (libnpyrandom, linked when numpy ships it: SK_NPYRANDOM), so the random stream
  *   is the one the Python draws;
  * - sk_clearance: World.clearance_m over a set of obstacles (host/world.py _clearance_few);
+ * - sk_clearance_grid: World.clearance_grid's numpy expressions, point by point;
  * - sk_reaches: the flood fill of host/generator.py _reaches (no floating point at all).
  *
  * Built with -ffp-contract=off (no fused multiply-add) and -fno-builtin (every maths function
@@ -328,6 +329,44 @@ double sk_clearance(double x, double y, const double *circ, int nc, const double
             best = dseg;
     }
     return best;
+}
+
+/* World.clearance_grid at every (xs[a], ys[b]) into out[a * ny + b] (row-major, nx x ny):
+ * circles (nc x 3) then polygons (npoly, points as in sk_clearance), each folded in with
+ * np.minimum as the numpy code does; inside a polygon (_points_in_polygon: horizontal sides
+ * skipped) the distance to its sides is negated. */
+void sk_clearance_grid(const double *xs, int nx, const double *ys, int ny, const double *circ, int nc,
+                       const double *poly_pts, const int *poly_start, int npoly, double *out)
+{
+    int a, b, j, k;
+    for (a = 0; a < nx; a++) {
+        for (b = 0; b < ny; b++) {
+            double px = xs[a], py = ys[b], best = INFINITY;
+            for (j = 0; j < nc; j++) {
+                double d = hypot(px - circ[3 * j], py - circ[3 * j + 1]) - circ[3 * j + 2];
+                best = d < best ? d : best;     /* np.minimum: NaN never arises here */
+            }
+            for (k = 0; k < npoly; k++) {
+                const double *pts = poly_pts + 2 * poly_start[k];
+                int n = poly_start[k + 1] - poly_start[k], inside = 0;
+                double d = INFINITY, v;
+                for (j = 0; j < n; j++) {
+                    double x1 = pts[2 * j], y1 = pts[2 * j + 1];
+                    double x2 = pts[2 * ((j + 1) % n)], y2 = pts[2 * ((j + 1) % n) + 1];
+                    double dx = x2 - x1, dy = y2 - y1, len2 = dx * dx + dy * dy, t, e;
+                    t = ((px - x1) * dx + (py - y1) * dy) / (len2 > 1e-12 ? len2 : 1e-12);
+                    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+                    e = hypot(px - (x1 + t * dx), py - (y1 + t * dy));
+                    d = e < d ? e : d;
+                    if (y1 != y2 && ((y1 > py) != (y2 > py)) && px < x1 + (py - y1) * (x2 - x1) / (y2 - y1))
+                        inside = !inside;
+                }
+                v = inside ? -d : d;
+                best = v < best ? v : best;
+            }
+            out[a * ny + b] = best;
+        }
+    }
 }
 
 /* Do the free cells 4-connected to start (row-major nx x ny, start = i * ny + j) include a
