@@ -97,7 +97,9 @@ def _declare(lib):
     lib.sk_sonar_nearest.restype = None
     lib.sk_clearance.argtypes = (d, d, p, i, p, i, p, p, i)
     lib.sk_clearance.restype = d
-    lib.sk_clearance_grid.argtypes = (p, i, p, i, p, i, p, p, i, p)
+    lib.sk_clearance_min.argtypes = (p, p, i, p, i, p, i, p, p, i)
+    lib.sk_clearance_min.restype = d
+    lib.sk_clearance_grid.argtypes = (p, i, p, i, p, i, p, p, p, i, p)
     lib.sk_clearance_grid.restype = None
     lib.sk_reaches.argtypes = (p, p, i, i, i)
     lib.sk_reaches.restype = i
@@ -109,7 +111,7 @@ def _declare(lib):
 
 def kernels():
     """The loaded library (ctypes.CDLL with its kernels declared: sk_fly, sk_sonar_nearest,
-    sk_clearance, sk_clearance_grid, sk_reaches, and sk_sonar_readings where numpy ships libnpyrandom), or None
+    sk_clearance, sk_clearance_min, sk_clearance_grid, sk_reaches, and sk_sonar_readings where numpy ships libnpyrandom), or None
     (``build_error`` says why). Built on the first call of a checkout, loaded once a process."""
     global _loaded, _kernels, build_error
     if _loaded:

@@ -238,8 +238,10 @@ class World:
         ys = np.ascontiguousarray(ys)
         out = np.empty((len(xs), len(ys)))
         circ, nc, _rows, _ns, pts, starts, npoly = self._everything.c_clearance_arrays()
+        boxes = np.array([[p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()] for p in self.polygons],
+                         dtype=np.float64).reshape(-1, 4)
         self._kernels.sk_clearance_grid(xs.ctypes.data, len(xs), ys.ctypes.data, len(ys), circ, nc, pts,
-                                        starts, npoly, out.ctypes.data)
+                                        starts, boxes.ctypes.data, npoly, out.ctypes.data)
         return out
 
     def _clearance_grid_numpy(self, xs, ys):
@@ -258,10 +260,15 @@ class World:
         return best
 
     def segment_clearance_m(self, x1, y1, x2, y2, samples_per_m=10):
-        """Least clearance along the straight segment (sampled)."""
+        """Least clearance along the straight segment (sampled). In one call of the C kernel
+        sk_clearance_min over every obstacle (the index's answers are the same) where
+        host.native has it."""
         n = max(2, int(math.hypot(x2 - x1, y2 - y1) * samples_per_m) + 1)
         xs = np.linspace(x1, x2, n)
         ys = np.linspace(y1, y2, n)
+        if self._kernels is not None:
+            return self._kernels.sk_clearance_min(xs.ctypes.data, ys.ctypes.data, n,
+                                                  *self._everything.c_clearance_arrays())
         return min(self.clearance_m(float(x), float(y)) for x, y in zip(xs, ys))
 
     def raycast(self, x_m, y_m, dirs, max_range_m):
@@ -340,8 +347,9 @@ class _Obstacles:
         clearance (host.native): addresses of C arrays kept alive by this set, and counts."""
         got = getattr(self, "_c_clearance", None)
         if got is None:
-            circ = np.array(self.circle_rows, dtype=np.float64).reshape(-1, 3)
-            rows = np.array(self.segment_rows, dtype=np.float64).reshape(-1, 5)
+            circ = np.ascontiguousarray(self.circles, dtype=np.float64).reshape(-1, 3)
+            rows = np.ascontiguousarray(np.column_stack([self.segments[:, 0:2], self.seg_d, self.seg_len2]),
+                                        dtype=np.float64).reshape(-1, 5)
             pts = np.array([xy for poly in self.polygons for xy in poly], dtype=np.float64).reshape(-1, 2)
             starts = np.cumsum([0] + [len(poly) for poly in self.polygons]).astype(np.intc)
             self._c_clearance_keep = (circ, rows, pts, starts)

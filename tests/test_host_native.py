@@ -82,6 +82,16 @@ def test_c_clearance_is_the_python_clearance(kernels):
         assert inside >= len(centres), w.name
 
 
+def test_c_segment_clearance_is_the_least_point_clearance(kernels):
+    for w in _worlds():
+        poses = _poses(w, 40, 9)
+        for (x1, y1, _a), (x2, y2, _b) in zip(poses, poses[1:]):
+            n = max(2, int(math.hypot(x2 - x1, y2 - y1) * 10) + 1)
+            want = min(w.clearance_m(float(x), float(y))
+                       for x, y in zip(np.linspace(x1, x2, n), np.linspace(y1, y2, n)))
+            assert w.segment_clearance_m(x1, y1, x2, y2) == want, w.name
+
+
 def test_c_clearance_grid_is_the_numpy_grid(kernels):
     for w in _worlds():
         xs = np.arange(w.x_min - 1.0, w.x_max + 1.0, 0.37)

@@ -11,6 +11,7 @@
  *   functions (libnpyrandom, linked when numpy ships it: SK_NPYRANDOM), so the random stream
  *   is the one the Python draws;
  * - sk_clearance: World.clearance_m over a set of obstacles (host/world.py _clearance_few);
+ * - sk_clearance_min: World.segment_clearance_m's least clearance of sampled points;
  * - sk_clearance_grid: World.clearance_grid's numpy expressions, point by point;
  * - sk_reaches: the flood fill of host/generator.py _reaches (no floating point at all).
  *
@@ -331,25 +332,56 @@ double sk_clearance(double x, double y, const double *circ, int nc, const double
     return best;
 }
 
-/* World.clearance_grid at every (xs[a], ys[b]) into out[a * ny + b] (row-major, nx x ny):
- * circles (nc x 3) then polygons (npoly, points as in sk_clearance), each folded in with
- * np.minimum as the numpy code does; inside a polygon (_points_in_polygon: horizontal sides
- * skipped) the distance to its sides is negated. */
-void sk_clearance_grid(const double *xs, int nx, const double *ys, int ny, const double *circ, int nc,
-                       const double *poly_pts, const int *poly_start, int npoly, double *out)
+/* The least sk_clearance over the points (xs[k], ys[k]), k < n, as Python's min() takes it:
+ * World.segment_clearance_m */
+double sk_clearance_min(const double *xs, const double *ys, int n, const double *circ, int nc,
+                        const double *seg, int ns, const double *poly_pts, const int *poly_start, int npoly)
 {
+    double best = INFINITY;
+    int k;
+    for (k = 0; k < n; k++) {
+        double c = sk_clearance(xs[k], ys[k], circ, nc, seg, ns, poly_pts, poly_start, npoly);
+        if (k == 0 || c < best)
+            best = c;
+    }
+    return best;
+}
+
+/* World.clearance_grid at every (xs[a], ys[b]) into out[a * ny + b] (row-major, nx x ny):
+ * circles (nc x 3) then polygons (npoly, points as in sk_clearance; boxes: x_min x_max y_min
+ * y_max each), each folded in with np.minimum as the numpy code does; inside a polygon
+ * (_points_in_polygon: horizontal sides skipped) the distance to its sides is negated.
+ * An obstacle that cannot come below the best so far is skipped, which changes no result:
+ * a circle whose max(|dx|, |dy|) - r is no less (hypot(a, b) >= |a| and the subtraction are
+ * monotone), a polygon whose box is farther than the best, by a margin far above rounding
+ * (the point is outside the box, so outside the polygon, and its sides are no nearer). */
+void sk_clearance_grid(const double *xs, int nx, const double *ys, int ny, const double *circ, int nc,
+                       const double *poly_pts, const int *poly_start, const double *poly_box, int npoly,
+                       double *out)
+{
+    const double margin = 1e-6;   /* m: a box's distance is a lower bound to within rounding */
     int a, b, j, k;
     for (a = 0; a < nx; a++) {
         for (b = 0; b < ny; b++) {
             double px = xs[a], py = ys[b], best = INFINITY;
             for (j = 0; j < nc; j++) {
-                double d = hypot(px - circ[3 * j], py - circ[3 * j + 1]) - circ[3 * j + 2];
+                double ox = px - circ[3 * j], oy = py - circ[3 * j + 1], d;
+                double lo = fabs(ox) > fabs(oy) ? fabs(ox) : fabs(oy);
+                if (lo - circ[3 * j + 2] >= best)
+                    continue;
+                d = hypot(ox, oy) - circ[3 * j + 2];
                 best = d < best ? d : best;     /* np.minimum: NaN never arises here */
             }
             for (k = 0; k < npoly; k++) {
                 const double *pts = poly_pts + 2 * poly_start[k];
+                const double *box = poly_box + 4 * k;
                 int n = poly_start[k + 1] - poly_start[k], inside = 0;
                 double d = INFINITY, v;
+                double bx = box[0] - px > px - box[1] ? box[0] - px : px - box[1];
+                double by = box[2] - py > py - box[3] ? box[2] - py : py - box[3];
+                double lo = bx > by ? bx : by;
+                if (lo > 0.0 && lo - margin >= best)
+                    continue;
                 for (j = 0; j < n; j++) {
                     double x1 = pts[2 * j], y1 = pts[2 * j + 1];
                     double x2 = pts[2 * ((j + 1) % n)], y2 = pts[2 * ((j + 1) % n) + 1];
