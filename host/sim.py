@@ -117,6 +117,8 @@ class FlightTally:
         self.steer_n = 0
         self.away_steps = 0           # steps pointing more than 90 deg away from the goal
         self.wall_loop_s = 0.0        # s of wall time in the flight loop
+        self.cpu_loop_s = 0.0         # s of this process's CPU time in the flight loop
+        self.board_cpu_loop_s = None  # s of the board process's CPU time in it (a child board only)
         self.startup_s = 0.0          # s from the Simulator's construction to the loop's start
         self.parts = PartTimer()      # the loop's wall time per part (host/part_timer.py)
         self.hello = None             # the board's HELLO, and its replies after the flight
@@ -276,6 +278,8 @@ class Simulator:
         dt = 1.0 / self.cfg.rate_hz
         full, n_max = self._step_limit()
         wall0 = time.monotonic()
+        cpu0 = time.process_time()
+        board0 = target.board_cpu_s()
         tally.startup_s = wall0 - self.created_s
         tally.parts.start()
         try:
@@ -286,6 +290,10 @@ class Simulator:
                 tally.end_reason = "max_steps"
         finally:
             tally.wall_loop_s = time.monotonic() - wall0
+            tally.cpu_loop_s = time.process_time() - cpu0
+            board1 = target.board_cpu_s()
+            if board0 is not None and board1 is not None:
+                tally.board_cpu_loop_s = board1 - board0
 
     def _flight_step(self, target, tally, log, t_s, dt):
         """One control step (module docstring, 1-4); True when the flight has ended."""
@@ -492,6 +500,12 @@ class Simulator:
             "goal_distance_m": round(math.hypot(st.x_m - w.goal_x_m, st.y_m - w.goal_y_m), 2),
             "realtime_factor": round(flight_s / wall, 2) if wall > 0 else None,
             "wall_time_s": round(wall, 3),
+            # the loop's CPU time: this process's, and the board process's (a child board:
+            # the virtual one); their sum is what one core spends with nothing else to run,
+            # and flight time over it the factor of such a core (a busy machine's waits left out)
+            "loop_cpu_s": round(tally.cpu_loop_s, 3),
+            "board_cpu_s": round(tally.board_cpu_loop_s, 2) if tally.board_cpu_loop_s is not None else None,
+            "cpu_realtime_factor": _cpu_factor(flight_s, tally.cpu_loop_s, tally.board_cpu_loop_s),
             # the host's own figures (host/part_timer.py): start-up before the loop, and each
             # part's mean wall time per control step
             "startup_s": round(tally.startup_s, 3),
@@ -566,6 +580,12 @@ def use_reference(world, enabled):
         fast_crc.install()
         world.use_index(True)
     return restore
+
+
+def _cpu_factor(flight_s, cpu_s, board_cpu_s):
+    """Flight seconds per CPU second of the loop (this process's plus the board process's)."""
+    total = cpu_s + (board_cpu_s or 0.0)
+    return round(flight_s / total, 2) if total > 0 else None
 
 
 def _board_summary(hello, status, timing):

@@ -16,7 +16,9 @@ variant, rotating which goes first, so that all see the same machine:
 Per target and variant it prints the medians over the runs of:
 
 - the real-time factor of the loop alone (``realtime_factor``: simulated time / the loop's wall
-  time) and the loop's wall time;
+  time), the same per CPU second of the loop (``cpu_realtime_factor``: this process's and the
+  board process's; what one core does with nothing else to run; "-" for a revision without it)
+  and the loop's wall time;
 - the start-up: ``startup_s`` (from the Simulator's construction to the loop's start: world,
   sensors, the target opened and answering) and the whole process's wall time;
 - each part's mean wall time per control step (``loop_us_per_step``, host/part_timer.py);
@@ -87,7 +89,8 @@ def export_revision(rev, dest):
 
 
 def _figures(m, wall):
-    return {"realtime_factor": m["realtime_factor"], "loop_s": m["wall_time_s"],
+    return {"realtime_factor": m["realtime_factor"], "cpu_realtime_factor": m.get("cpu_realtime_factor"),
+            "loop_s": m["wall_time_s"],
             "startup_s": m["startup_s"], "process_s": round(wall, 3), "steps": m["steps"],
             "flight_time_s": m["flight_time_s"], "loop_us_per_step": m.get("loop_us_per_step")}
 
@@ -136,6 +139,8 @@ def summary(res):
             rows = r[v]
             t[v] = {k: round(_median([x[k] for x in rows]), 3)
                     for k in ("realtime_factor", "loop_s", "startup_s", "process_s")}
+            cpu = [x["cpu_realtime_factor"] for x in rows]
+            t[v]["cpu_realtime_factor"] = None if None in cpu else round(_median(cpu), 2)
             t[v]["steps"] = rows[0]["steps"]
             t[v]["flight_time_s"] = rows[0]["flight_time_s"]
             parts = [x["loop_us_per_step"] for x in rows]
@@ -148,14 +153,17 @@ def summary(res):
 def table(world, runs, summ, baseline=None):
     lines = ["%s world, medians of %d runs (the variants take turns within a run)%s"
              % (world, runs, "; baseline = revision %s" % baseline if baseline else ""),
-             "%-10s %-9s %7s %7s %8s %9s | per step, us: %s"
-             % ("target", "variant", "rt x", "loop s", "start s", "process s", " ".join("%8s" % p for p in PARTS))]
+             "%-10s %-9s %7s %7s %7s %8s %9s | per step, us: %s"
+             % ("target", "variant", "rt x", "cpu x", "loop s", "start s", "process s",
+                " ".join("%8s" % p for p in PARTS))]
     for target, t in summ.items():
         for v in t["variants"]:
             f = t[v]
             parts = f["loop_us_per_step"]
-            lines.append("%-10s %-9s %7.1f %7.3f %8.3f %9.3f |               %s"
-                         % (target, v, f["realtime_factor"], f["loop_s"], f["startup_s"], f["process_s"],
+            cpu = f["cpu_realtime_factor"]
+            lines.append("%-10s %-9s %7.1f %7s %7.3f %8.3f %9.3f |               %s"
+                         % (target, v, f["realtime_factor"], "%.1f" % cpu if cpu is not None else "-",
+                            f["loop_s"], f["startup_s"], f["process_s"],
                             " ".join("%8.1f" % parts[p] for p in PARTS) if parts else "(none)"))
         ratios = ", ".join("%s / fast %.2fx" % (v, x) for v, x in t["loop_ratio_over_fast"].items())
         lines.append("%-10s loop time %s; %d steps, %.1f s of flight; trajectories %s"

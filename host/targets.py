@@ -192,6 +192,12 @@ class Target:
     def link_stats(self):
         return {}
 
+    def board_cpu_s(self):
+        """CPU seconds the board's own process has used so far, where the board runs in a child
+        process the host can see (the virtual board); None where it runs in this process (its
+        time is this process's) or elsewhere."""
+        return None
+
     def close(self):
         pass
 
@@ -405,6 +411,16 @@ class LinkTarget(Target):
         return d
 
 
+def process_cpu_s(pid):
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc), or None."""
+    try:
+        with open("/proc/%d/stat" % pid) as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime, stime
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def child_status(proc, stderr_file, what):
     """(alive, reason) of a target's child process; the reason quotes the last stderr line."""
     if proc is None:
@@ -612,6 +628,9 @@ class VirtualTarget(SerialLinkTarget):
 
     def _alive(self):
         return child_status(self.proc, self._stderr, "virtual board process")
+
+    def board_cpu_s(self):
+        return process_cpu_s(self.proc.pid) if self.proc is not None else None
 
     def _stop(self):
         if self.proc is not None:

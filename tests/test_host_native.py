@@ -6,6 +6,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -150,3 +151,19 @@ def test_the_switch_turns_the_kernels_off():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                        env=dict(os.environ, SONAR_AVOID_NATIVE="0"))
     assert r.stdout.split() == ["True", "SONAR_AVOID_NATIVE=0"], r.stderr
+
+
+def test_a_child_boards_cpu_time_is_read_from_proc():
+    from host.targets import process_cpu_s
+    busy = subprocess.Popen([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                             "while time.process_time() - t < 0.3: pass\nimport sys; sys.stdin.read()"],
+                            stdin=subprocess.PIPE)
+    try:
+        for _ in range(300):          # the child spins 0.3 s of CPU, then waits on its stdin
+            if (process_cpu_s(busy.pid) or 0.0) >= 0.25:
+                break
+            time.sleep(0.1)
+        assert process_cpu_s(busy.pid) >= 0.25
+    finally:
+        busy.communicate(b"")
+    assert process_cpu_s(busy.pid) is None          # reaped: no such process

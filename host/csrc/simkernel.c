@@ -347,36 +347,49 @@ double sk_clearance_min(const double *xs, const double *ys, int n, const double 
     return best;
 }
 
+/* np.minimum(a, b) as numpy computes it: b unless a < b (or a is NaN), so ties take b */
+static double np_minimum(double a, double b)
+{
+    return (a < b || isnan(a)) ? a : b;
+}
+
 /* World.clearance_grid at every (xs[a], ys[b]) into out[a * ny + b] (row-major, nx x ny):
- * circles (nc x 3) then polygons (npoly, points as in sk_clearance; boxes: x_min x_max y_min
- * y_max each), each folded in with np.minimum as the numpy code does; inside a polygon
- * (_points_in_polygon: horizontal sides skipped) the distance to its sides is negated.
- * An obstacle that cannot come below the best so far is skipped, which changes no result:
- * a circle whose max(|dx|, |dy|) - r is no less (hypot(a, b) >= |a| and the subtraction are
- * monotone), a polygon whose box is farther than the best, by a margin far above rounding
- * (the point is outside the box, so outside the polygon, and its sides are no nearer). */
+ * the least circle distance (nc x 3), then each polygon (npoly, points as in sk_clearance;
+ * boxes: x_min x_max y_min y_max each) folded in with np.minimum in the world's order, as the
+ * numpy code does; inside a polygon (_points_in_polygon: horizontal sides skipped) the distance
+ * to its sides is negated. Work that cannot change a result is skipped: the circles start from
+ * the one nearest the previous point (their distances are never -0.0, so the order of equal
+ * ones does not show), and a circle whose max(|dx|, |dy|) - r is no less than the best is not
+ * computed (hypot(a, b) >= |a|, and the subtraction is monotone); a polygon whose box is
+ * farther than the best by a margin far above rounding is skipped (the point is outside the
+ * box, so outside the polygon, and no side is nearer). */
 void sk_clearance_grid(const double *xs, int nx, const double *ys, int ny, const double *circ, int nc,
                        const double *poly_pts, const int *poly_start, const double *poly_box, int npoly,
                        double *out)
 {
     const double margin = 1e-6;   /* m: a box's distance is a lower bound to within rounding */
-    int a, b, j, k;
+    int a, b, j, k, seed = 0;
     for (a = 0; a < nx; a++) {
         for (b = 0; b < ny; b++) {
             double px = xs[a], py = ys[b], best = INFINITY;
+            if (nc > 0)
+                best = hypot(px - circ[3 * seed], py - circ[3 * seed + 1]) - circ[3 * seed + 2];
             for (j = 0; j < nc; j++) {
                 double ox = px - circ[3 * j], oy = py - circ[3 * j + 1], d;
                 double lo = fabs(ox) > fabs(oy) ? fabs(ox) : fabs(oy);
-                if (lo - circ[3 * j + 2] >= best)
+                if (j == seed || lo - circ[3 * j + 2] >= best)
                     continue;
                 d = hypot(ox, oy) - circ[3 * j + 2];
-                best = d < best ? d : best;     /* np.minimum: NaN never arises here */
+                if (d < best) {
+                    best = d;
+                    seed = j;
+                }
             }
             for (k = 0; k < npoly; k++) {
                 const double *pts = poly_pts + 2 * poly_start[k];
                 const double *box = poly_box + 4 * k;
                 int n = poly_start[k + 1] - poly_start[k], inside = 0;
-                double d = INFINITY, v;
+                double d = INFINITY;
                 double bx = box[0] - px > px - box[1] ? box[0] - px : px - box[1];
                 double by = box[2] - py > py - box[3] ? box[2] - py : py - box[3];
                 double lo = bx > by ? bx : by;
@@ -385,16 +398,15 @@ void sk_clearance_grid(const double *xs, int nx, const double *ys, int ny, const
                 for (j = 0; j < n; j++) {
                     double x1 = pts[2 * j], y1 = pts[2 * j + 1];
                     double x2 = pts[2 * ((j + 1) % n)], y2 = pts[2 * ((j + 1) % n) + 1];
-                    double dx = x2 - x1, dy = y2 - y1, len2 = dx * dx + dy * dy, t, e;
+                    double dx = x2 - x1, dy = y2 - y1, len2 = dx * dx + dy * dy, t;
                     t = ((px - x1) * dx + (py - y1) * dy) / (len2 > 1e-12 ? len2 : 1e-12);
-                    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
-                    e = hypot(px - (x1 + t * dx), py - (y1 + t * dy));
-                    d = e < d ? e : d;
+                    t = (t > 0.0 || isnan(t)) ? t : 0.0;      /* np.clip(t, 0, 1) */
+                    t = np_minimum(t, 1.0);
+                    d = np_minimum(d, hypot(px - (x1 + t * dx), py - (y1 + t * dy)));
                     if (y1 != y2 && ((y1 > py) != (y2 > py)) && px < x1 + (py - y1) * (x2 - x1) / (y2 - y1))
                         inside = !inside;
                 }
-                v = inside ? -d : d;
-                best = v < best ? v : best;
+                best = np_minimum(best, inside ? -d : d);
             }
             out[a * ny + b] = best;
         }
