@@ -309,35 +309,28 @@ class GlobalGrid:
         y_off = (cols // 2) << _Q
         # what each local cell does to the global cells that fall into it: a row of the
         # transition table (0: nothing; a hit: its increment; free: FREE_ROW), once per step;
-        # and the rectangle of local rows lr0..lr1, columns lc0..lc1 holding every touched cell
-        # (code != 0): the global cells falling outside it are left as they are, so only the
-        # cells that fall inside it are walked (the same writes as walking the whole grid)
+        # and the local rows lr0..lr1 holding every touched cell (code != 0): the global cells
+        # falling outside them are left as they are, so only the cells that fall inside are
+        # walked (the same writes as walking the whole local grid)
         code = self._code
         occ = local_grid.occ
         seen = local_grid.seen
         verdict = self._verdict
-        lr0 = rows
-        lr1 = -1
-        lc0 = cols
-        lc1 = -1
-        li = 0
-        for lr in range(rows):
-            for lc in range(cols):
-                k = verdict[occ[li]] if seen[li] else 0
-                code[li] = k
-                li += 1
-                if k:
-                    if lr < lr0:
-                        lr0 = lr
-                    lr1 = lr
-                    if lc < lc0:
-                        lc0 = lc
-                    if lc > lc1:
-                        lc1 = lc
-        if lr1 < 0:
+        last = -1
+        for li in range(rows * cols):
+            k = verdict[occ[li]] if seen[li] else 0
+            code[li] = k
+            if k:
+                last = li
+        if last < 0:
             self.written = 0
             return 0     # nothing touched: no global cell changes
-        # bounding box of the rotated rectangle: corners (f, l) in Q8 local cells
+        first = 0
+        while not code[first]:
+            first += 1
+        lr0 = first // cols
+        lr1 = last // cols
+        # bounding box of the rotated rows lr0..lr1: corners (f, l) in Q8 local cells
         rlo = size
         rhi = -1
         clo = size
@@ -346,7 +339,7 @@ class GlobalGrid:
         base_e = (centre << _Q) + (fq_e << 14)
         for k in range(4):   # no tuples: a step allocates nothing
             f = (lr1 + 1) << 8 if k & 1 else lr0 << 8
-            lat = (lc1 + 1 - (cols >> 1)) << 8 if k & 2 else (lc0 - (cols >> 1)) << 8
+            lat = (cols >> 1) << 8 if k & 2 else -((cols >> 1) << 8)
             gr = (base_n + f * cs - lat * sn) >> _Q   # non-negative: size check in __init__
             gc = (base_e + f * sn + lat * cs) >> _Q
             if gr < rlo:
@@ -365,9 +358,9 @@ class GlobalGrid:
         cert = self.cert
         # Rotated terms, exactly linear in the row r and the column c:
         #   fwd(r, c) = rel_n(r)*cs + rel_e(c)*sn,  right(r, c) = -rel_n(r)*sn + rel_e(c)*cs + y_off
-        # with rel_n(r) = 256 r + n0, rel_e(c) = 256 c + e0. A cell maps into the rectangle when
-        # lr0 << Q <= fwd < (lr1 + 1) << Q and lc0 << Q <= right < (lc1 + 1) << Q: per row one
-        # run of columns, found by floor divisions; only the run is walked, two additions per cell.
+        # with rel_n(r) = 256 r + n0, rel_e(c) = 256 c + e0. A cell maps into local rows lr0..lr1
+        # when lr0 << Q <= fwd < (lr1 + 1) << Q and 0 <= right < cols << Q: per row one run of
+        # columns, found by floor divisions; only the run is walked, two additions per cell.
         n0 = _QHALF - fq_n - (centre << 8)
         e0 = _QHALF - fq_e - (centre << 8)
         df = sn << 8
@@ -378,7 +371,7 @@ class GlobalGrid:
         lo = self._run_lo
         hi = self._run_hi
         _axis_runs(lo, hi, 0, fa - (lr0 << _Q), dy, df, ((lr1 + 1 - lr0) << _Q) - 1, nrows)
-        _axis_runs(lo, hi, nrows, ya - (lc0 << _Q), -df, dy, ((lc1 + 1 - lc0) << _Q) - 1, nrows)
+        _axis_runs(lo, hi, nrows, ya, -df, dy, (cols << _Q) - 1, nrows)
         log = self.log
         room = len(log) - size   # a row fits after this many entries
         n = 0

@@ -233,7 +233,7 @@ class Vfh:
         self._grid_seq = -1      # GlobalGrid.seq the histogram is of; -1: none (next step: full)
         self.sector_near_cm = array("h", [-1] * K)
         self.smooth = array("i", [0] * K)
-        self._h2 = array("i", [0] * (2 * K))
+        self._h2 = array("i", [0] * (K + 1))   # the enlargement's cyclic difference array
         self.free = bytearray(K)
         self.wide = bytearray(K)
         self.vstart = bytearray(K)
@@ -394,7 +394,7 @@ class Vfh:
         changes nothing. They are walked sector by sector, nearest first, so a sector's first
         certain cell is its nearest (sector_near_w, sector_near_i), and the grid's nearest is
         the heaviest sector's (_nearest_of_sectors). With the enlargement a cell's m goes to a
-        run of sectors through a difference array (two additions whatever the run's length),
+        run of sectors through a cyclic difference array (two or three additions whatever its length),
         folded into hist."""
         K = self.sectors
         h = self.hist
@@ -421,7 +421,7 @@ class Vfh:
             self._nearest_of_sectors()
             return
         d = self._h2
-        for k in range(2 * K):
+        for k in range(K + 1):
             d[k] = 0
         lo = self.act_lo
         end = self.act_end
@@ -430,21 +430,31 @@ class Vfh:
             if c:
                 w = aw[j]
                 m = c * c * w
-                d[lo[j]] += m      # sectors lo .. end-1 of the doubled histogram
-                d[end[j]] -= m
+                d[lo[j]] += m      # sectors lo .. end-1, modulo K
+                e = end[j]
+                if e <= K:
+                    d[e] -= m
+                else:
+                    d[0] += m
+                    d[e - K] -= m
                 if c >= cmin:
                     k = asec[j]
                     if w > snw[k]:
                         snw[k] = w
                         sni[k] = cells[j]
+        self._fold()
+        self._nearest_of_sectors()
+
+    def _fold(self):
+        """hist from the cyclic difference array _h2 (kept between steps: the change log adds
+        to it): a run of sectors lo..end-1 is +m at lo and -m at end, or, wrapping past sector
+        K-1, also +m at 0 and -m at end - K (entry K is never summed)."""
+        d = self._h2
+        h = self.hist
         acc = 0
-        for k in range(K):
+        for k in range(self.sectors):
             acc += d[k]
             h[k] = acc
-        for k in range(K):
-            acc += d[k + K]
-            h[k] += acc        # the doubled histogram folded: sector k + K is sector k
-        self._nearest_of_sectors()
 
     def _histogram_from_changes(self, cert, log, n):
         """The histogram of the last step updated from the cells that changed since: ``log[0:n]``
@@ -466,6 +476,7 @@ class Vfh:
         lo = self.enl_lo
         cnt = self.enl_count
         enlarge = self.enlarge
+        d = self._h2
         cmin = self.settings.near_cert_min
         for j in range(n):
             e = log[j]
@@ -480,11 +491,13 @@ class Vfh:
             m = (c * c - co * co) * w
             if enlarge:
                 k = lo[i]
-                for t in range(cnt[i]):
-                    h[k] += m
-                    k += 1
-                    if k == K:
-                        k = 0
+                d[k] += m           # sectors lo .. lo+count-1, modulo K (see _fold)
+                k += cnt[i]
+                if k <= K:
+                    d[k] -= m
+                else:
+                    d[0] += m
+                    d[k - K] -= m
             else:
                 h[sector[i]] += m
             if (c >= cmin) != (co >= cmin):
@@ -495,6 +508,8 @@ class Vfh:
                         sni[k] = i
                 elif i == sni[k]:
                     rescan[k] = 1
+        if enlarge:
+            self._fold()
         for k in range(K):
             if rescan[k]:
                 rescan[k] = 0
@@ -506,14 +521,26 @@ class Vfh:
         ties (what a walk in index order with a strict comparison finds)."""
         snw = self.sector_near_w
         sni = self.sector_near_i
+        snc = self.sector_near_cm
+        d_max = self.d_max_cm
+        b = self.weight_b
         nw = 0
         ni = -1
         for k in range(self.sectors):
             w = snw[k]
-            if w > nw or (w and w == nw and sni[k] < ni):
-                nw = w
-                ni = sni[k]
-        self._near(nw, ni)
+            if w:
+                snc[k] = d_max - w // b
+                if w > nw or (w == nw and sni[k] < ni):
+                    nw = w
+                    ni = sni[k]
+            else:
+                snc[k] = -1
+        if ni < 0:
+            self.near_cm = -1
+            self.near_sector = -1
+        else:
+            self.near_cm = d_max - nw // b
+            self.near_sector = self.sector[ni]
 
     def _rescan_sector(self, cert, k, cmin):
         """Sector k's nearest certain cell, nearest cells first: the first certain one."""
@@ -547,35 +574,23 @@ class Vfh:
         self.act_lo = bytearray([self.enl_lo[i] for i in cells])
         self.act_end = bytearray([self.enl_lo[i] + self.enl_count[i] for i in cells])   # <= 2K - 1
 
-    def _near(self, nw, ni):
-        snw = self.sector_near_w
-        snc = self.sector_near_cm
-        b = self.weight_b
-        for k in range(self.sectors):
-            snc[k] = self.d_max_cm - snw[k] // b if snw[k] else -1
-        if ni < 0:
-            self.near_cm = -1
-            self.near_sector = -1
-        else:
-            self.near_cm = self.d_max_cm - nw // self.weight_b
-            self.near_sector = self.sector[ni]
-
     def _smooth_and_threshold(self):
         K = self.sectors
         L = self.l
         h = self.hist
         sm = self.smooth
-        if L == 0:
-            for k in range(K):   # no smoothing: the window is the sector itself (a slice
-                sm[k] = h[k]     # assignment of arrays allocates on MicroPython)
-        else:
+        if L:
             self._window_sums(h, sm, K, L)
         free = self.free
         t_hi = self.threshold
         t_lo = self.threshold_low
         state = self._blocked_state
         for k in range(K):
-            v = sm[k]
+            if L:
+                v = sm[k]
+            else:
+                v = h[k]   # no smoothing: the window is the sector itself (copied here: a
+                sm[k] = v  # slice assignment of arrays allocates on MicroPython)
             if v >= t_hi:
                 state[k] = 1
             elif v < t_lo:

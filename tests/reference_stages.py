@@ -13,6 +13,19 @@ from shared_algos.vfh import Vfh
 
 
 class OldVfh(Vfh):
+    def _near(self, nw, ni):
+        snw = self.sector_near_w
+        snc = self.sector_near_cm
+        b = self.weight_b
+        for k in range(self.sectors):
+            snc[k] = self.d_max_cm - snw[k] // b if snw[k] else -1
+        if ni < 0:
+            self.near_cm = -1
+            self.near_sector = -1
+        else:
+            self.near_cm = self.d_max_cm - nw // self.weight_b
+            self.near_sector = self.sector[ni]
+
     def step(self, cert, target_cdeg, heading_cdeg, grid=None):   # grid: ignored, every cell summed
         if isinstance(target_cdeg, bool) or not isinstance(target_cdeg, int):
             raise ValueError("vfh target_cdeg must be an integer in centidegrees, got %r" % (target_cdeg,))
@@ -89,9 +102,7 @@ class OldVfh(Vfh):
                             ni = i
             self._near(nw, ni)
             return
-        h2 = self._h2
-        for k in range(2 * K):
-            h2[k] = 0
+        h2 = array("i", [0] * (2 * K))   # (allocates: reference code, CPython only)
         lo = self.enl_lo
         cnt = self.enl_count
         for i in range(self.ncells):
