@@ -71,7 +71,7 @@ def _check_pin_faults(faults, target):
         return       # an unknown target is named when the flights start
     if not ok:
         raise ValueError("--faults %s act at a board's pins: only a target that models them takes them "
-                         "(--target micropython-flight)" % ",".join(pin))
+                         "(--target micropython-flight or avr-flight)" % ",".join(pin))
 
 
 def tuning_note(seed):

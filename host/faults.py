@@ -27,7 +27,7 @@ act at the board's inputs, as the hardware would present them:
 | ``board-hang`` | the board receives nothing and sends nothing: its servo pulses stop, and the autopilot sees no RC (its own RC failsafe) |
 
 Electrical faults act at the pins, so only a target whose sensors are modelled there takes them
-(``Target.pin_faults``: ``micropython-flight``, host/periph.py):
+(``Target.pin_faults``: ``micropython-flight``, host/periph.py; ``avr-flight``, avrsim/flight_harness.c):
 
 | kind | what the board's pins see |
 |---|---|

@@ -58,6 +58,7 @@ class AvrFlightTarget(LinkTarget):
         self.last_t_us = None
         self.fresh_at_us = None         # per sonar: t_us of its last fresh reading
         self.telem = bytearray()        # every TELEM byte the firmware sent
+        self.telem_chunks = []          # (board us at the end of the period, its TELEM bytes)
         self.telem_link = None
         self.last_report = None
         self.frames_ignored = 0         # frames not newer than the previous one
@@ -102,6 +103,7 @@ class AvrFlightTarget(LinkTarget):
         self.last_report = rep
         if rep.telem:
             self.telem += rep.telem
+            self.telem_chunks.append((rep.cycle // (sim.F_CPU_HZ // 1000000), rep.telem))
             if self.telem_link is not None:
                 self.telem_link.write(rep.telem)
         return rep
@@ -183,6 +185,9 @@ class AvrFlightTarget(LinkTarget):
         d = LinkTarget.link_stats(self)
         d["frames_ignored"] = self.frames_ignored
         d["telem_bytes"] = len(self.telem)
+        if self.telem_chunks:
+            from host.target_mpflight import telem_summary
+            d["telem"] = telem_summary(self.telem_chunks)
         if self.last_report is not None:
             d["avr_cycles"] = self.last_report.cycle
             d["servo_pulses"] = list(self.last_report.servo_pulses)

@@ -20,8 +20,11 @@ Decisions:
   next sync gap. Accepted values are stored as measured (jitter included, no filtering).
 - Channel count: learned from the first valid frame (min_channels..max_channels). A frame with a
   different count is bad (``bad_count``), because a dropped or split pulse shifts every later
-  channel. If ``relearn_frames`` consecutive frames agree on a new count, that count is learned
-  (receiver re-bound, different model); after a signal loss any count is accepted again.
+  channel. If ``relearn_frames`` consecutive frames agree on a new count, with no bad frame
+  between them, that count is learned (receiver re-bound, different model). The learned count
+  outlives a signal loss: a pulse missing from every frame, whose two merged channels pass for a
+  sync gap, splits each frame into a fragment below min_channels and a shorter tail; the tail is
+  never learned, so a later channel (the avoidance switch) cannot land on the throttle.
 - ``channels_us`` (array 'H') always holds the last VALID frame; a bad frame never touches it.
   ``copy_channels(out)`` copies it consistently against a concurrent IRQ (retries if a frame
   landed during the copy).
@@ -156,11 +159,13 @@ class PpmDecoder:
         if d < self._lo_us or d > self._hi_us:
             self.bad_pulse += 1
             self.frames_bad += 1
+            self._cand_n = 0
             self._idx = _WAIT_SYNC
             return
         if idx >= self._max_ch:
             self.bad_count += 1
             self.frames_bad += 1
+            self._cand_n = 0
             self._idx = _WAIT_SYNC
             return
         self._buf[idx] = d
@@ -170,6 +175,7 @@ class PpmDecoder:
         if n < self._min_ch:
             self.bad_count += 1
             self.frames_bad += 1
+            self._cand_n = 0          # a bad frame breaks a run of agreeing new counts
             return
         learned = self._learned
         if learned and n != learned:
@@ -198,14 +204,13 @@ class PpmDecoder:
 
     def poll(self, now_us):
         """Main-loop check; returns True (and sets signal_lost) when no valid frame arrived within
-        lost_timeout_us. After a loss the channel count is relearned and the decoder resyncs."""
+        lost_timeout_us. After a loss the decoder resyncs; the learned channel count stays."""
         if self.signal_lost:
             return True
         age = (now_us - self._last_ok_t) & self._mask
         # an age over half the wrap is a frame stamped after now_us was read (IRQ race): fresh
         if self._lost_us < age < self._half_wrap:
             self.signal_lost = True
-            self._learned = 0
             self._idx = _WAIT_SYNC
             self._have_last = False  # the old reference edge is stale (and may have wrapped)
         return self.signal_lost

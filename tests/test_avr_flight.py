@@ -224,8 +224,8 @@ def _gps_noise(t):
     ("i2c-nack", _imu_nack, P.FLAG_NO_IMU, 1.5),
     ("gps-noise", _gps_noise, P.FLAG_NO_GPS, 3.3),   # no accepted fix for gps_timeout_us = 2 s
     ("ppm-lost", _ppm(lost=True), P.FLAG_RC_LOST, 1.8),
-    # a missing pulse in every frame (drop=3) is not here: 1508 + 1508 us passes for a sync gap,
-    # and after the loss timeout the decoder accepts the 4-channel tail (AUX1 as the throttle)
+    # a pulse missing from every frame: 1508 + 1508 us passes for a sync gap (shared_algos.ppm)
+    ("ppm-missing-pulse", _ppm(drop=3), P.FLAG_RC_LOST, 1.8),
     ("ppm-extra-pulse", _ppm(extra_us=700), P.FLAG_RC_LOST | P.FLAG_RC_OUT_OF_CAL, 1.8),
 ])
 def test_electrical_fault_is_flagged(tmp_path, name, apply, flag, by_s):
@@ -240,7 +240,8 @@ def test_electrical_fault_is_flagged(tmp_path, name, apply, flag, by_s):
         assert all(int(i) != 2 for i, *_r in ev["ECHO"][-40:])   # no pulse at all
     if name.startswith("ppm-") and name != "ppm-lost":
         from host import periph
-        edges, _n = periph.ppm_frame(STICKS_US, 0, extra_us=700)
+        kw = {"drop": 3} if "missing" in name else {"extra_us": 700}
+        edges, _n = periph.ppm_frame(STICKS_US, 0, **kw)
         assert [int(r) for r in ev["PPM"][-1][2:]] == [t for t, lv in edges if lv]
     if name == "gps-noise":
         from host import periph

@@ -218,6 +218,7 @@ def test_ppm_frames_jitter_missing_pulse_and_loss(r):
     assert s["bad_pulse"] == [1, 2]
     assert s["recovered"][1] is False
     assert s["lost"] == [True, True]                          # 150 ms without a frame (> 100 ms)
+    assert s["still_lost"] == [True, 8]                       # four agreeing 6-channel frames: not yet
     lost, count, chans = s["relearn"]
     assert lost is False and count == 6 and chans == CHANS[:6] + [0, 0]
 

@@ -139,15 +139,38 @@ def test_lost_signal_and_recovery_with_a_new_channel_count():
     assert dec.poll(last_ok + 100000) is False    # exactly the timeout: still fine
     assert dec.poll(last_ok + 100001) is True
     assert dec.signal_lost is True
-    # values are kept (callers decide the failsafe), count is relearned after the loss
+    # values are kept (callers decide the failsafe); the learned count outlives the loss: a new
+    # one needs relearn_frames (5) agreeing frames (the first frame after the loss only syncs)
     assert list(dec.channels_us[:8]) == [1500] * 8
-    edges, ideal = frame_edges([[1200] * 6] * 3, t0=last_ok + 500000)
-    feed(dec, edges)
+    edges, ideal = frame_edges([[1200] * 6] * 7, t0=last_ok + 500000)
+    feed(dec, edges[:5 * 7 + 1])          # frames 2..5 ended: four agreeing frames
+    assert dec.signal_lost is True and dec.channel_count == 8
+    feed(dec, edges[5 * 7 + 1:])          # the fifth adopts 6 channels, the sixth follows
     assert dec.signal_lost is False and dec.channel_count == 6
     assert dec.frames_ok == 4
     assert dec.poll(ideal[-1] + 1000) is False
     # a frame stamped just after the main loop read its clock is fresh, not 2**30 us old
     assert dec.poll(ideal[-1] - 10) is False
+
+
+def test_a_pulse_missing_from_every_frame_is_never_learned_as_a_shorter_frame():
+    # edge 3 missing from every frame: 1508 + 1508 us passes for a sync gap, each frame splits
+    # into a 2-channel fragment (bad) and the 4-channel tail [1900, 1500, 1500, 1500]; learning
+    # the tail would put the avoidance switch on ch1 (the throttle)
+    ch = [1100, 1508, 1508, 1508, 1900, 1500, 1500, 1500]
+    dec = PpmDecoder(PpmSettings(lost_timeout_us=100000))
+    edges, ideal = frame_edges([ch] * 3)
+    feed(dec, edges)
+    assert dec.channel_count == 8 and dec.frames_ok == 2
+    t = ideal[-1] + 1000
+    for _k in range(40):                  # 40 frames of 22.5 ms with the missing pulse
+        rises = [t, t + 1100, t + 2608, t + 5624, t + 7524, t + 9024, t + 10524, t + 12024]
+        for r in rises:
+            dec.edge(r)
+        dec.poll(rises[-1])
+        t += 22500
+    assert dec.signal_lost is True and dec.channel_count == 8 and dec.frames_ok == 2
+    assert list(dec.channels_us[:8]) == ch
 
 
 def test_new_channel_count_is_adopted_after_relearn_frames():

@@ -329,10 +329,14 @@ def scenario_ppm():
     # signal lost: nothing for 150 ms
     clock.advance_us(150000)
     out["lost"] = [ppm.poll(clock.ticks_us()), dec.signal_lost]
+    # the learned count outlives the loss: 6 channels are adopted after relearn_frames (5)
+    # agreeing frames
     _ppm_edge(pin, clock)
-    _ppm_frame(pin, clock, chans[:6])
-    _ppm_frame(pin, clock, chans[:6])
-    _ppm_frame(pin, clock, chans[:6])
+    for _k in range(4):
+        _ppm_frame(pin, clock, chans[:6])
+    out["still_lost"] = [ppm.poll(clock.ticks_us()), dec.channel_count]
+    for _k in range(2):
+        _ppm_frame(pin, clock, chans[:6])
     out["relearn"] = [ppm.poll(clock.ticks_us()), dec.channel_count, list(dec.channels_us)[:8]]
     out["edges"] = ppm.edges
     return out

@@ -43,12 +43,14 @@ void PpmDecoder::edge(uint32_t t_us)
     if (d < (uint32_t)(PPM_MIN_PULSE_US - PPM_JITTER_US) || d > (uint32_t)(PPM_MAX_PULSE_US + PPM_JITTER_US)) {
         bad_pulse++;
         frames_bad++;
+        cand_n = 0;
         idx = WAIT_SYNC;
         return;
     }
     if (idx >= MAX_CH) {
         bad_count++;
         frames_bad++;
+        cand_n = 0;
         idx = WAIT_SYNC;
         return;
     }
@@ -61,6 +63,7 @@ void PpmDecoder::end_frame(uint8_t n, uint32_t t_us)
     if (n < PPM_MIN_CHANNELS) {
         bad_count++;
         frames_bad++;
+        cand_n = 0;   // a bad frame breaks a run of agreeing new counts
         return;
     }
     if (learned && n != learned) {
@@ -95,8 +98,7 @@ bool PpmDecoder::poll(uint32_t now_us)
     const uint32_t age = (now_us - last_ok_t) & MASK;
     // an age over half the wrap is a frame stamped after now_us was read (IRQ race): fresh
     if ((uint32_t)PPM_LOST_TIMEOUT_US < age && age < (MASK >> 1) + 1) {
-        signal_lost = true;
-        learned = 0;
+        signal_lost = true;   // the learned count stays (ppm.py)
         idx = WAIT_SYNC;
         have_last = false;
     }
