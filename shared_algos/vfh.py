@@ -478,6 +478,8 @@ class Vfh:
         enlarge = self.enlarge
         d = self._h2
         cmin = self.settings.near_cert_min
+        changed = False   # some term of the histogram changed
+        near = False      # some sector's nearest certain cell may have changed
         for j in range(n):
             e = log[j]
             i = e >> 4
@@ -488,6 +490,7 @@ class Vfh:
             w = weight[i]
             if not w:
                 continue
+            changed = True
             m = (c * c - co * co) * w
             if enlarge:
                 k = lo[i]
@@ -506,15 +509,19 @@ class Vfh:
                     if w > snw[k] or (w == snw[k] and i < sni[k]):
                         snw[k] = w
                         sni[k] = i
+                        near = True
                 elif i == sni[k]:
                     rescan[k] = 1
-        if enlarge:
+                    near = True
+        if enlarge and changed:
             self._fold()
-        for k in range(K):
-            if rescan[k]:
-                rescan[k] = 0
-                self._rescan_sector(cert, k, cmin)
-        self._nearest_of_sectors()
+        if near:
+            for k in range(K):
+                if rescan[k]:
+                    rescan[k] = 0
+                    self._rescan_sector(cert, k, cmin)
+            self._nearest_of_sectors()
+        # else: the nearest cells and distances are those of the last step, still in place
 
     def _nearest_of_sectors(self):
         """The grid's nearest certain cell from the sectors': the heaviest, the first cell on
