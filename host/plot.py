@@ -172,9 +172,20 @@ def _legend_handles(world, grid, end_reason, no_grid_why):
     return h
 
 
+def _answers_requests(name):
+    """Target.answers_requests of a log's target (True when it is unknown here)."""
+    from host.targets import TargetError, target_class
+    try:
+        return target_class(name).answers_requests
+    except (TargetError, TypeError):
+        return True
+
+
 def _no_grid_why(header, metrics):
     if header.get("target") == "pilot":
         return "the pilot target has no board"
+    if not _answers_requests(header.get("target")):
+        return "a FLIGHT board answers no REQUEST (no protocol link)"
     for w in metrics.get("warnings") or ():
         if w.startswith("after the flight"):
             return "the board's GRID reply was lost (%s)" % ("noisy link" if "answer" in w else w)

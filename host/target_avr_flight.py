@@ -186,7 +186,7 @@ class AvrFlightTarget(LinkTarget):
         d["frames_ignored"] = self.frames_ignored
         d["telem_bytes"] = len(self.telem)
         if self.telem_chunks:
-            from host.target_mpflight import telem_summary
+            from host.telem_stream import telem_summary
             d["telem"] = telem_summary(self.telem_chunks)
         if self.last_report is not None:
             d["avr_cycles"] = self.last_report.cycle
