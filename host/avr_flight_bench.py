@@ -20,6 +20,7 @@ Exit 1 when a figure misses its issue-15 target (range p99 <= 2 cm, servo <= 5 u
 TELEM rates within 10 %).
 """
 import argparse
+import bisect
 import json
 import os
 import random
@@ -127,7 +128,6 @@ def loop_figures(st):
 def latency_figures(ev, st):
     """Echo fall -> the rising edge of the first roll (ch2) servo pulse after the end of the step
     that took the reading (the first step where that sonar's reading is fresh)."""
-    import bisect
     falls = {}
     for i, _tr, _tf, _rise, fall, _cm in ev["ECHO"]:
         falls.setdefault(int(i), []).append(int(fall))
@@ -146,7 +146,6 @@ def latency_figures(ev, st):
 
 def servo_figures(ev, st):
     ends = [e for _b, e, _o in st]
-    import bisect
     worst = 0.0
     n = 0
     for k, rise, _fall, w100 in ev["SERVO"]:

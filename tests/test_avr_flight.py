@@ -125,14 +125,11 @@ def test_sonar_models_match_the_python_twins(quiet_run):
     truth = quiet_truth()
     for i, tr, tf, rise, fall, cm in ev["ECHO"]:
         i, tr, tf, rise, fall = int(i), int(tr), int(tf), int(rise), int(fall)
-        if i == 5:
-            want = periph.mb1240_pulse(truth.range_cm[i], tr // CYC_PER_US, (tf - tr) // CYC_PER_US)
-            got_rise = rise // CYC_PER_US
-        else:
-            want = periph.hcsr04_echo(truth.range_cm[i], tf // CYC_PER_US, (tf - tr) // CYC_PER_US)
-            got_rise = rise // CYC_PER_US
+        model = periph.mb1240_pulse if i == 5 else periph.hcsr04_echo   # A5 is the MB1240
+        # the MB1240 times its pulse from RX's rise, the HC-SR04 from the trigger's fall
+        want = model(truth.range_cm[i], (tr if i == 5 else tf) // CYC_PER_US, (tf - tr) // CYC_PER_US)
         assert want is not None
-        assert (got_rise, (fall - rise) // CYC_PER_US) == (want[0], want[1]), "sonar %d" % i
+        assert (rise // CYC_PER_US, (fall - rise) // CYC_PER_US) == want, "sonar %d" % i
 
 
 def test_nmea_bytes_match_the_python_twin(quiet_run):
