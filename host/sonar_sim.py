@@ -127,6 +127,26 @@ class SonarSchedule:
         return out
 
 
+class _CGroup:
+    """One firing group as the C kernels read it: C arrays made once (the numpy arrays are held
+    here, the kernels get their addresses) and the buffers they write."""
+
+    def __init__(self, ang, starts, ray_max_cm, min_cm, max_cm, noise_cm, noise_frac):
+        owner = np.zeros(len(ang), dtype=np.intc)     # ray k belongs to the group's owner[k]-th sonar
+        for k, st in enumerate(starts):
+            owner[st:] = k
+        self._held = [np.ascontiguousarray(a, dtype=np.float64)
+                      for a in (ang, ray_max_cm, min_cm, max_cm, noise_cm, noise_frac)] + [owner]
+        (self.ang, self.ray_max_cm, self.min_cm, self.max_cm, self.noise_cm, self.noise_frac,
+         self.owner) = [a.ctypes.data for a in self._held]
+        self.nrays = len(ang)
+        self.nsonars = len(starts)
+        self.nearest = native.double_buffer(self.nsonars)      # cm, per sonar: the nearest echo
+        self.nearest_addr = ctypes.addressof(self.nearest)
+        self.readings = (ctypes.c_int * self.nsonars)()         # the wire value, per sonar
+        self.readings_addr = ctypes.addressof(self.readings)
+
+
 class SonarArray:
     """Emulates the layout's sonars. ``read(world, x, y, yaw, t_ms)`` fires what is due."""
 
@@ -181,19 +201,8 @@ class SonarArray:
             self._bitgen = self.rng.bit_generator.ctypes.bit_generator.value
 
     def _c_group(self, group, ang, starts, ray_max):
-        """One group's arrays for the C kernels: (arrays held, their addresses..., buffers)."""
-        owner = np.zeros(len(ang), dtype=np.intc)
-        for k, st in enumerate(starts):
-            owner[st:] = k
-        per_sonar = [[self._min_cm[i] for i in group], [self._max_cm[i] for i in group],
-                     [self._noise[i][0] for i in group], [self._noise[i][1] for i in group]]
-        arrays = [np.ascontiguousarray(ang, dtype=np.float64), owner,
-                  np.ascontiguousarray(ray_max, dtype=np.float64)] + [np.array(v, dtype=np.float64)
-                                                                      for v in per_sonar]
-        nearest = native.double_buffer(len(group))
-        readings = (ctypes.c_int * len(group))()
-        return (arrays, [a.ctypes.data for a in arrays], len(ang), nearest, ctypes.addressof(nearest),
-                readings, ctypes.addressof(readings), len(group))
+        return _CGroup(ang, starts, ray_max, [self._min_cm[i] for i in group], [self._max_cm[i] for i in group],
+                       [self._noise[i][0] for i in group], [self._noise[i][1] for i in group])
 
     def _nearest_cm(self, world, g, x_m, y_m, yaw_rad):
         """Each sonar of group g's nearest echoing ray (cm; inf: none echoes), by numpy."""
@@ -211,32 +220,30 @@ class SonarArray:
 
     def _nearest_cm_native(self, world, g, x_m, y_m, yaw_rad):
         """_nearest_cm by the C kernel sk_sonar_nearest: the same numbers, left in the group's
-        C buffer; returns the group's C record (see _c_group)."""
-        rec = self._c_groups[g]
-        _keep, addr, nrays, _nearest, nearest_addr, _r, _ra, nsonars = rec
+        C buffer; returns the group's _CGroup."""
+        c = self._c_groups[g]
         max_m = self._group_max_m[g]
         circ, nc, seg, seg_d, seg_n, ns = world.obstacles_within(x_m, y_m, max_m).c_arrays()
-        self._kernels.sk_sonar_nearest(x_m, y_m, yaw_rad, addr[0], addr[1], addr[2], nrays, max_m, circ, nc,
+        self._kernels.sk_sonar_nearest(x_m, y_m, yaw_rad, c.ang, c.owner, c.ray_max_cm, c.nrays, max_m, circ, nc,
                                        seg, seg_d, seg_n, ns, self.s.specular_incidence_deg < 90.0,
-                                       self.cos_specular, nearest_addr, nsonars)
-        return rec
+                                       self.cos_specular, c.nearest_addr, c.nsonars)
+        return c
 
     def _fire_group_native(self, world, g, x_m, y_m, yaw_rad):
         """fire_group by the C kernels: the ray cast and the readings, drawn from self.rng."""
-        _keep, addr, _n, _nearest, nearest_addr, readings, readings_addr, nsonars = \
-            self._nearest_cm_native(world, g, x_m, y_m, yaw_rad)
+        c = self._nearest_cm_native(world, g, x_m, y_m, yaw_rad)
         s = self.s
-        self._kernels.sk_sonar_readings(self._bitgen, nearest_addr, nsonars, addr[3], addr[4], addr[5],
-                                        addr[6], s.false_echo_prob, s.false_echo_cm, s.false_echo_sigma_cm,
-                                        s.dropout_prob, RANGE_NO_ECHO, readings_addr)
-        return dict(zip(self.schedule.groups[g], readings[:]))
+        self._kernels.sk_sonar_readings(self._bitgen, c.nearest_addr, c.nsonars, c.min_cm, c.max_cm, c.noise_cm,
+                                        c.noise_frac, s.false_echo_prob, s.false_echo_cm, s.false_echo_sigma_cm,
+                                        s.dropout_prob, RANGE_NO_ECHO, c.readings_addr)
+        return dict(zip(self.schedule.groups[g], c.readings[:]))
 
     def fire_group(self, world, g, x_m, y_m, yaw_rad):
         """Fire group g from pose (x, y, yaw): {sonar index: range_cm} (wire encoding)."""
         if self._c_readings:
             return self._fire_group_native(world, g, x_m, y_m, yaw_rad)
         if self._kernels is not None:
-            nearest_cm = self._nearest_cm_native(world, g, x_m, y_m, yaw_rad)[3][:]
+            nearest_cm = self._nearest_cm_native(world, g, x_m, y_m, yaw_rad).nearest[:]
         else:
             nearest_cm = self._nearest_cm(world, g, x_m, y_m, yaw_rad)
         out = {}

@@ -1,11 +1,12 @@
 # Host harness (host/): `make sim` flies the thesis world on the virtual target and prints the
 # metrics; `make bench-host` runs the generated-world benchmark; `make bench-sim` times the
-# simulator itself (real-time factor, start-up, cost per part of a step; fast vs reference code).
+# simulator itself (real-time factor, start-up, cost per part of a step; fast vs reference code,
+# and with --baseline REV an earlier revision's code).
 # All three need only the Python venv (not npm's MicroPython VM nor the AVR toolchain that
 # `make setup` adds). Override with
 #   make sim SIM_ARGS="--target inprocess --profile ideal"
 #   make bench-host BENCH_ARGS="--kind forest --worlds 50"
-#   make bench-sim SIM_BENCH_ARGS="--targets inprocess --runs 5"
+#   make bench-sim SIM_BENCH_ARGS="--targets inprocess --runs 5 --baseline 86b865c"
 .PHONY: sim bench-host bench-sim
 
 SIM_ARGS ?=
