@@ -20,11 +20,12 @@ Per target and variant it prints the medians over the runs of:
   board process's; what one core does with nothing else to run; "-" for a revision without it)
   and the loop's wall time;
 - the start-up: ``startup_s`` (from the Simulator's construction to the loop's start: world,
-  sensors, the target opened and answering) and the whole process's wall time;
+  sensors, the target opened and answering), the whole process's wall time and its CPU time
+  (with the virtual board's, as the kernel accounts finished children);
 - each part's mean wall time per control step (``loop_us_per_step``, host/part_timer.py);
 
-and per target the ratio of each other variant's loop time to the fast one's, run by run
-(median). Every variant must fly the same trajectory: their steps.jsonl (every step's state,
+and per target the ratio of each other variant's loop time and process CPU time to the fast
+one's, run by run (median; the CPU ratio holds best on a busy machine). Every variant must fly the same trajectory: their steps.jsonl (every step's state,
 commands and ranges) must be identical line for line, in every run. The run fails (exit 1) when
 they differ or a flight fails to run. (A revision without per-part figures shows none.) The board's wall-clock timeouts (BOARD_SETTINGS) are set out of reach,
 so that a busy machine delaying the virtual board cannot change its flight.
@@ -32,6 +33,7 @@ so that a busy machine delaying the virtual board cannot change its flight.
 import io
 import json
 import os
+import resource
 import subprocess
 import sys
 import tarfile
@@ -57,8 +59,10 @@ def fly(world, target, reference, out_dir, root=ROOT):
         cmd += ["--set", kv]
     env = dict(os.environ, PYTHONPATH=root)
     t0 = time.monotonic()
+    cpu0 = _children_cpu_s()
     r = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     wall = time.monotonic() - t0
+    cpu = _children_cpu_s() - cpu0
     try:
         metrics = json.loads(r.stdout)
     except ValueError:
@@ -66,7 +70,15 @@ def fly(world, target, reference, out_dir, root=ROOT):
                            % (" ".join(cmd[2:]), r.returncode, (r.stderr.strip() or "?").splitlines()[-1]))
     with open(os.path.join(out_dir, "steps.jsonl")) as f:
         steps = [line for line in f if '"type"' not in line[:12]]
+    metrics["process_cpu_s"] = round(cpu, 3)
     return metrics, wall, steps
+
+
+def _children_cpu_s():
+    """User + system CPU seconds of this process's finished children (and theirs: the sim's
+    virtual board), as the kernel accounts them."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _median(xs):
@@ -91,7 +103,8 @@ def export_revision(rev, dest):
 def _figures(m, wall):
     return {"realtime_factor": m["realtime_factor"], "cpu_realtime_factor": m.get("cpu_realtime_factor"),
             "loop_s": m["wall_time_s"],
-            "startup_s": m["startup_s"], "process_s": round(wall, 3), "steps": m["steps"],
+            "startup_s": m["startup_s"], "process_s": round(wall, 3),
+            "process_cpu_s": m.get("process_cpu_s", 0.0), "steps": m["steps"],
             "flight_time_s": m["flight_time_s"], "loop_us_per_step": m.get("loop_us_per_step")}
 
 
@@ -104,6 +117,7 @@ def run(world, targets, runs, baseline_root=None):
         for target in targets:
             res = {v: [] for v in variants}
             res["loop_ratio"] = {v: [] for v in variants[1:]}
+            res["cpu_ratio"] = {v: [] for v in variants[1:]}
             res["identical"] = True
             first_steps = None
             for k in range(runs):
@@ -123,6 +137,7 @@ def run(world, targets, runs, baseline_root=None):
                         res["identical"] = False
                 for v in variants[1:]:
                     res["loop_ratio"][v].append(got[v]["wall_time_s"] / max(got["fast"]["wall_time_s"], 1e-9))
+                    res["cpu_ratio"][v].append(got[v]["process_cpu_s"] / max(got["fast"]["process_cpu_s"], 1e-9))
             out[target] = res
     return out
 
@@ -131,14 +146,15 @@ def summary(res):
     """Medians per target and variant (the figures the table prints)."""
     out = {}
     for target, r in res.items():
-        variants = [v for v in r if v not in ("loop_ratio", "identical")]
+        variants = [v for v in r if v not in ("loop_ratio", "cpu_ratio", "identical")]
         t = {"identical": r["identical"], "variants": variants,
-             "loop_ratio_over_fast": {v: round(_median(x), 2) for v, x in r["loop_ratio"].items()}}
+             "loop_ratio_over_fast": {v: round(_median(x), 2) for v, x in r["loop_ratio"].items()},
+             "process_cpu_ratio_over_fast": {v: round(_median(x), 2) for v, x in r["cpu_ratio"].items()}}
         t["loop_ratio_ref_over_fast"] = t["loop_ratio_over_fast"]["reference"]
         for v in variants:
             rows = r[v]
             t[v] = {k: round(_median([x[k] for x in rows]), 3)
-                    for k in ("realtime_factor", "loop_s", "startup_s", "process_s")}
+                    for k in ("realtime_factor", "loop_s", "startup_s", "process_s", "process_cpu_s")}
             cpu = [x["cpu_realtime_factor"] for x in rows]
             t[v]["cpu_realtime_factor"] = None if None in cpu else round(_median(cpu), 2)
             t[v]["steps"] = rows[0]["steps"]
@@ -153,21 +169,22 @@ def summary(res):
 def table(world, runs, summ, baseline=None):
     lines = ["%s world, medians of %d runs (the variants take turns within a run)%s"
              % (world, runs, "; baseline = revision %s" % baseline if baseline else ""),
-             "%-10s %-9s %7s %7s %7s %8s %9s | per step, us: %s"
-             % ("target", "variant", "rt x", "cpu x", "loop s", "start s", "process s",
+             "%-10s %-9s %7s %7s %7s %8s %9s %7s | per step, us: %s"
+             % ("target", "variant", "rt x", "cpu x", "loop s", "start s", "process s", "cpu s",
                 " ".join("%8s" % p for p in PARTS))]
     for target, t in summ.items():
         for v in t["variants"]:
             f = t[v]
             parts = f["loop_us_per_step"]
             cpu = f["cpu_realtime_factor"]
-            lines.append("%-10s %-9s %7.1f %7s %7.3f %8.3f %9.3f |               %s"
+            lines.append("%-10s %-9s %7.1f %7s %7.3f %8.3f %9.3f %7.2f |               %s"
                          % (target, v, f["realtime_factor"], "%.1f" % cpu if cpu is not None else "-",
-                            f["loop_s"], f["startup_s"], f["process_s"],
+                            f["loop_s"], f["startup_s"], f["process_s"], f["process_cpu_s"],
                             " ".join("%8.1f" % parts[p] for p in PARTS) if parts else "(none)"))
         ratios = ", ".join("%s / fast %.2fx" % (v, x) for v, x in t["loop_ratio_over_fast"].items())
-        lines.append("%-10s loop time %s; %d steps, %.1f s of flight; trajectories %s"
-                     % (target, ratios, t["fast"]["steps"], t["fast"]["flight_time_s"],
+        cpu_ratios = ", ".join("%s / fast %.2fx" % (v, x) for v, x in t["process_cpu_ratio_over_fast"].items())
+        lines.append("%-10s loop time %s; process CPU %s; %d steps, %.1f s of flight; trajectories %s"
+                     % (target, ratios, cpu_ratios, t["fast"]["steps"], t["fast"]["flight_time_s"],
                         "identical" if t["identical"] else "DIFFER"))
     return "\n".join(lines)
 

@@ -22,7 +22,7 @@ def test_the_bench_flies_both_variants_the_same_and_reports_each_part(tmp_path, 
     for v in sim_bench.VARIANTS:
         f = t[v]
         assert f["steps"] > 100 and f["realtime_factor"] > 0.0 and f["startup_s"] > 0.0
-        assert f["cpu_realtime_factor"] > 0.0
+        assert f["cpu_realtime_factor"] > 0.0 and f["process_cpu_s"] > 0.0
         assert f["process_s"] > f["loop_s"] > 0.0
         assert sorted(f["loop_us_per_step"]) == sorted(PARTS)
         assert f["loop_us_per_step"]["board"] > 0.0 and f["loop_us_per_step"]["vehicle"] > 0.0
@@ -36,13 +36,14 @@ def test_a_baseline_revision_flies_beside_the_fast_code(tmp_path, capsys):
     t = json.loads(capsys.readouterr().out)["targets"]["inprocess"]
     assert t["variants"] == ["fast", "reference", "baseline"] and t["identical"] is True
     assert t["baseline"]["steps"] == t["fast"]["steps"] > 100
-    assert t["loop_ratio_over_fast"]["baseline"] > 0.0
+    assert t["loop_ratio_over_fast"]["baseline"] > 0.0 and t["process_cpu_ratio_over_fast"]["baseline"] > 0.0
 
 
 def _fake_fly(differ):
     def fly(world, target, reference, out_dir, root=None):
         m = {"realtime_factor": 50.0, "cpu_realtime_factor": 60.0, "wall_time_s": 1.0, "startup_s": 0.5, "steps": 2,
-             "flight_time_s": 0.1, "loop_us_per_step": dict.fromkeys(PARTS, 1.0), "end_reason": "goal"}
+             "flight_time_s": 0.1, "loop_us_per_step": dict.fromkeys(PARTS, 1.0), "end_reason": "goal",
+             "process_cpu_s": 1.5}
         steps = ['{"t_s": 0.05, "x_m": %s}\n' % ("0.1" if reference and differ else "0.0")]
         return m, 2.0, steps
     return fly
