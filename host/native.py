@@ -10,7 +10,9 @@ stand in for, with the same C library functions, so a flight is bit-identical wi
 them (tests/test_host_native.py; ``make bench-sim`` compares whole flights against the
 reference code). Where they are not available the Python code runs: the same numbers, slower.
 
-The shared library is compiled by the system's C compiler (``cc``, or ``$CC``) into
+The shared library is compiled by the system's C compiler (``cc``, or ``$CC``), linked with
+numpy's own distributions (libnpyrandom.a, which numpy ships for extensions; without it the
+sonar readings stay in Python), into
 ``out/native/`` of the checkout (or the temporary directory when that is read-only), named by
 a hash of the source and the compiler's flags, so a changed source is rebuilt and a built one
 is loaded in about a millisecond. ``SONAR_AVOID_NATIVE=0`` keeps them off.
