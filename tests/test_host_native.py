@@ -61,7 +61,7 @@ def test_c_ray_cast_finds_the_numpy_nearest_echo(kernels):
     hits = 0
     for k, (x, y, yaw) in enumerate(_poses(w, 400, 3)):
         g = k % len(fast.schedule.groups)
-        got = fast._nearest_cm_native(w, g, x, y, yaw)[3][:]
+        got = fast._nearest_cm_native(w, g, x, y, yaw).nearest[:]
         want = ref._nearest_cm(w, g, x, y, yaw)
         assert got == want, k
         hits += sum(math.isfinite(v) for v in want)
