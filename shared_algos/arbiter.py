@@ -13,13 +13,21 @@ Precedence (the first that holds decides):
    otherwise); throttle held for failsafe_hold_us, then failsafe_throttle_us (below ArduPilot's
    FS_THR_VALUE, so the autopilot's own RC failsafe engages).
 4. avoidance switch off -> MODE_PASSTHROUGH, the pilot's sticks (clamped to calibration).
-5. implausible input (a pilot pulse beyond strategy.failsafe_margin_us, a direction that is neither
+5. the attitude is not known (FLAG_NO_IMU, FLAG_IMU_SATURATED, FLAG_AHRS_DEGENERATE: the map
+   cannot be oriented) and the pilot's input is plausible -> MODE_HOVER, stopping
+   (Strategy.hover with stop: lean against the GPS velocity, neutral yaw), on the attitude held
+   from before the fault: with the yaw stick neutral the heading stays where it was.
+6. implausible input (a pilot pulse beyond strategy.failsafe_margin_us, a direction that is neither
    HOVER nor 0..35999) -> MODE_FAILSAFE, neutral sticks, the pilot's throttle if plausible.
-6. no fresh sonar data ahead (FLAG_NO_DATA_AHEAD) -> MODE_HOVER, as 7.
-7. the VFH found no wide valley (HOVER) -> MODE_HOVER: the pilot's throttle, the lean-away.
-8. the way is clear (strategy.clear_when) -> MODE_PASSTHROUGH.
-9. otherwise -> MODE_STEER toward the VFH direction.
-A SENSOR frame whose time went back or repeated (EVENT_CLOCK) is not stepped: rules 3-9 on the
+7. a hole in the sonars' coverage ahead (FLAG_NO_DATA_AHEAD, shared_algos.sonar_health) and the
+   vehicle cannot stop within the clear distance last known there (at strategy.brake_accel_cm_s2,
+   short of strategy.brake_stop_cm; without a GPS velocity it cannot) -> MODE_HOVER, stopping
+   (as 5).
+   While it can, rules 8-10 fly on, flagged.
+8. the VFH found no wide valley (HOVER) -> MODE_HOVER: the pilot's throttle, the lean-away.
+9. the way is clear (strategy.clear_when) -> MODE_PASSTHROUGH.
+10. otherwise -> MODE_STEER toward the VFH direction.
+A SENSOR frame whose time went back or repeated (EVENT_CLOCK) is not stepped: rules 3-10 on the
 last records, with FLAG_CLOCK_FAULT.
 """
 from shared_algos import protocol as P
@@ -30,6 +38,8 @@ EVENT_STEP = const(0)    # a pipeline step on a new SENSOR frame
 EVENT_STALE = const(1)   # the sensor watchdog (BoardEndpoint.tick)
 EVENT_CLOCK = const(2)   # a SENSOR frame back in time or repeated (not stepped)
 EVENT_FAULT = const(3)   # the step raised
+
+ATTITUDE_UNKNOWN = P.FLAG_NO_IMU | P.FLAG_IMU_SATURATED | P.FLAG_AHRS_DEGENERATE
 
 
 def arbitrate(pl, event, now_us, out):
@@ -56,23 +66,40 @@ def arbitrate(pl, event, now_us, out):
         elif rc.flags & P.FLAG_AVOID_OFF:
             mode = MODE_PASSTHROUGH
             st.pilot(rc.pilot_us)
+        elif pl.att.flags & ATTITUDE_UNKNOWN and st.plausible_pilot(rc.pilot_raw_us):
+            mode = MODE_HOVER
+            st.hover(rc.pilot_raw_us, pl.att.yaw_cdeg, pl.prox, pl.pos, True)
         else:
             mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos,
-                         pl.sonar.ahead)
+                         fly_on(pl.sonar, pl.pos, st.settings))
     _publish(out, mode, flags, pl.dec)
     for ch in range(4):
         out.out_us[ch] = st.out_us[ch]
     return mode
 
 
+def fly_on(sonar, pos, sts):
+    """Rule 7: the way ahead is covered, or the vehicle can stop within the clear distance last
+    known in the hole (v^2 / 2a + brake_stop_cm < clear_cm, on the GPS velocity)."""
+    if sonar.ahead:
+        return True
+    if not pos.vel_valid or sonar.clear_cm <= 0:
+        return False
+    v2 = pos.vn_cm_s * pos.vn_cm_s + pos.ve_cm_s * pos.ve_cm_s
+    return sts.brake_stop_cm + v2 // (2 * sts.brake_accel_cm_s2) < sonar.clear_cm
+
+
 def avoid(st, pilot_raw_us, yaw_cdeg, dec, prox, pos, data_ahead=True):
-    """Rules 5-9 (the avoidance proper) on strategy ``st``: returns the mode, st.out_us written.
-    data_ahead: some sonar looking ahead is fresh (records.SonarHealth.ahead)."""
+    """Rules 6-10 (the avoidance proper) on strategy ``st``: returns the mode, st.out_us written.
+    data_ahead: rule 7's ``fly_on``."""
     d = dec.direction_cdeg
     if not st.plausible_pilot(pilot_raw_us) or (d != HOVER and not (0 <= d < 36000)):
         st.implausible(pilot_raw_us)
         return MODE_FAILSAFE
-    if d == HOVER or not data_ahead:
+    if not data_ahead:
+        st.hover(pilot_raw_us, yaw_cdeg, prox, pos, True)
+        return MODE_HOVER
+    if d == HOVER:
         st.hover(pilot_raw_us, yaw_cdeg, prox, pos)
         return MODE_HOVER
     if st.clear(dec):

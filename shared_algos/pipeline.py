@@ -16,8 +16,9 @@ in ``p.flags`` (protocol.FLAG_* bits) and handled:
 - no GPS fix -> FLAG_NO_GPS, the vehicle's place in the map is held at its last fix ("map hold"):
   the grid keeps being updated from the sonars around that place, so obstacles are still seen.
 - a sonar reading outside its limits -> FLAG_SONAR_INVALID, that sonar counts as unknown.
-- a sonar that is stale (not fresh for sonar_stale_us) or dead (the same echo for stuck_readings
-  fresh readings) -> unknown, never free; dead ones -> FLAG_SONAR_DEAD and ``sonar_dead`` bits.
+- a sonar that is stale, stuck or blind (shared_algos.sonar_health) -> dead: unknown, never free,
+  FLAG_SONAR_DEAD and ``sonar_dead`` bits; a hole in the coverage ahead -> FLAG_NO_DATA_AHEAD.
+- IMU missing, saturated or rejected by the AHRS -> the attitude held; the arbiter hovers.
 - RC lost -> FLAG_RC_LOST; avoidance switch (ch5) present and off -> FLAG_AVOID_OFF: what the
   board then does is the arbiter's (shared_algos.arbiter).
 
@@ -44,7 +45,8 @@ from shared_algos.strategy import Strategy
 from shared_algos.arbiter import arbitrate, EVENT_STEP, EVENT_STALE, EVENT_CLOCK, EVENT_FAULT
 from shared_algos.records import (Attitude, Position, SonarHealth, RcState, VfhDecision, Proximity,
                                   Outputs, vfh_records)
-from shared_algos.sonar_layout import SonarLayout, RANGE_INVALID, RANGE_NO_ECHO
+from shared_algos.sonar_layout import SonarLayout, RANGE_INVALID
+from shared_algos.sonar_health import SonarMonitor
 from shared_algos import rc as RC
 from shared_algos.trig import sin_q14, cos_q14
 
@@ -58,6 +60,17 @@ PARAMS = (
     param(name="stuck_readings", unit="readings", default=60, minimum=0, maximum=10000,
           section="project", disabled_by=0,
           help="Identical fresh echoes in a row before a sonar is flagged dead; 0 disables."),
+    param(name="stuck_move_readings", unit="readings", default=5, minimum=1, maximum=10000,
+          section="project", disabled_by=None,
+          help="Identical fresh echoes in a row that, with the vehicle moved stuck_move_cm along "
+               "the beam, flag a sonar stuck (dead)."),
+    param(name="stuck_move_cm", unit="cm", default=60, minimum=0, maximum=2000,
+          section="project", disabled_by=0,
+          help="Motion along a sonar's beam over which an unchanged echo means stuck; 0 disables."),
+    param(name="blind_readings", unit="readings", default=3, minimum=0, maximum=255,
+          section="project", disabled_by=0,
+          help="'No echo' readings since the last echo, each contradicted by a certain cell of the "
+               "map inside the beam, before a sonar is flagged blind (dead); 0 disables."),
     param(name="failsafe_hold_us", unit="us", default=1000000, minimum=0, maximum=10000000,
           section="project", disabled_by=None,
           help="RC lost: throttle held at its last value for this long, then failsafe_throttle_us."),
@@ -125,17 +138,8 @@ class Pipeline:
         self.switch_on_us = config.rc.switch_on_us
         n = self.layout.count
         self.n_sonars = n
-        half = s.ahead_half_deg * 100
-        self.ahead_mask = 0   # sonars looking ahead (|bearing| <= ahead_half_deg)
-        for i in range(n):
-            b = self.layout.bearing_cdeg[i]
-            if -half <= b <= half:
-                self.ahead_mask |= 1 << i
+        self.monitor = SonarMonitor(self.layout, s, self.vfh.sectors)
         self.ranges_cm = array("H", [RANGE_INVALID] * n)
-        self.last_fresh_us = [0] * n
-        self.ever_fresh = bytearray(n)
-        self.last_echo = array("H", [0] * n)
-        self.same_count = array("H", [0] * n)
         self.imu9 = [0.0] * 9
         self.raw9 = [0] * 9
         self._scalers = {}
@@ -168,9 +172,7 @@ class Pipeline:
         self.loops = 0
         for i in range(self.n_sonars):
             self.ranges_cm[i] = RANGE_INVALID
-            self.last_fresh_us[i] = 0
-            self.ever_fresh[i] = 0
-            self.same_count[i] = 0
+        self.monitor.reset()
         self.att.reset()
         self.pos.reset()
         self.sonar.reset()
@@ -338,57 +340,16 @@ class Pipeline:
         self.vel_fix_us = now_us
 
     def _sonars(self, m, now_us):
-        """Latest usable range per sonar into self.ranges_cm (stale or dead -> RANGE_INVALID),
-        then the local grid from them. A sonar is used only in the step where it is fresh, so
-        each reading is counted once."""
-        s = self.settings
+        """Sonar health (sonar_health.SonarMonitor) -> self.sonar and self.ranges_cm (unusable
+        -> RANGE_INVALID), then the local grid from them. A sonar is used only in the step where
+        it is fresh, so each reading is counted once."""
         h = self.sonar
-        dead = h.dead
-        fresh = m.sonar_fresh
-        rng = m.range_cm
-        used = 0
-        for i in range(self.n_sonars):
-            r = rng[i]
-            bit = 1 << i
-            if fresh & bit and r != RANGE_INVALID:
-                used |= bit
-                self.last_fresh_us[i] = now_us
-                self.ever_fresh[i] = 1
-                if s.stuck_readings and r != RANGE_NO_ECHO and r == self.last_echo[i]:
-                    if self.same_count[i] < 65535:
-                        self.same_count[i] += 1
-                else:
-                    self.same_count[i] = 0
-                self.last_echo[i] = r
-                if s.stuck_readings and self.same_count[i] >= s.stuck_readings:
-                    dead |= bit
-                else:
-                    dead &= ~bit
-                self.ranges_cm[i] = RANGE_INVALID if dead & bit else r
-            else:
-                # not fired this step: contributes nothing now (unknown)
-                self.ranges_cm[i] = RANGE_INVALID
-                if self.ever_fresh[i] and now_us - self.last_fresh_us[i] > s.sonar_stale_us:
-                    dead |= bit
-        h.dead = dead
-        h.used = used & ~dead
-        h.ahead = self._fresh_ahead(now_us, dead)
+        self.monitor.update(m, now_us, self.pos, self.att.yaw_cdeg, self.prox, h, self.ranges_cm)
         # a reading taken this step outside its sonar's limits (sonars that did not fire are
         # passed as RANGE_INVALID and are not an error)
         h.invalid = self.local.update(self.ranges_cm) & h.used
-        h.flags = (P.FLAG_SONAR_DEAD if dead else 0) | (P.FLAG_SONAR_INVALID if h.invalid else 0) \
-            | (0 if h.ahead else P.FLAG_NO_DATA_AHEAD)
-
-    def _fresh_ahead(self, now_us, dead):
-        """Some sonar looking ahead gave a usable reading within sonar_stale_us and is not dead
-        (no data ahead is never free: PX4's CP_GO_NO_DATA = 0)."""
-        stale = self.settings.sonar_stale_us
-        for i in range(self.n_sonars):
-            bit = 1 << i
-            if self.ahead_mask & bit and not dead & bit and self.ever_fresh[i] \
-                    and now_us - self.last_fresh_us[i] <= stale:
-                return True
-        return False
+        if h.invalid:
+            h.flags |= P.FLAG_SONAR_INVALID
 
     def _rc(self, m, now_us):
         """Pilot sticks ch1..ch4: raw (the arbiter judges plausibility) and clamped to

@@ -5,7 +5,8 @@ internals. Mirrored in firmware/arduino/src/records.h.
 
     Attitude      <- Pipeline._attitude   (AHRS)
     Position      <- Pipeline._position   (GPS dead reckoning, the receiver's velocity)
-    SonarHealth   <- Pipeline._sonars     (fresh, dead, out-of-limits readings; the local grid)
+    SonarHealth   <- Pipeline._sonars     (sonar_health.SonarMonitor: fresh, dead, the way ahead;
+                                           out-of-limits readings: the local grid)
     RcState       <- Pipeline._rc         (pilot sticks, link, avoidance switch)
     VfhDecision   <- vfh_records          (the VFH's direction and what it saw)
     Proximity     <- vfh_records          (nearest certain cell, overall and per sector)
@@ -50,10 +51,13 @@ class SonarHealth:
         self.reset()
 
     def reset(self):
-        self.dead = 0            # bit i: sonar i flagged dead (stuck or stale)
+        self.dead = 0            # bit i: sonar i flagged dead (stale, stuck or blind)
+        self.stuck = 0           # bit i: sonar i stuck (the same echo; shared_algos.sonar_health)
+        self.blind = 0           # bit i: sonar i blind ("no echo" where the map holds an obstacle)
         self.used = 0            # bit i: sonar i's reading of this step went into the local grid
         self.invalid = 0         # bit i: sonar i's reading of this step was outside its limits
-        self.ahead = False       # a sonar looking ahead is fresh (within sonar_stale_us) and not dead
+        self.ahead = False       # every bearing ahead is in the beam of a fresh sonar not dead
+        self.clear_cm = 0        # with a hole ahead: the clear distance last known there, cm
         self.flags = 0           # FLAG_SONAR_DEAD | FLAG_SONAR_INVALID | FLAG_NO_DATA_AHEAD
 
 

@@ -86,6 +86,11 @@ PARAMS = (
           section="project", disabled_by=None,
           help="Velocity brake: lean-away angle per cm/s of approach speed above the allowed one "
                "(50 = 5 deg per 0.1 m/s), up to brake_max_deg."),
+    param(name="stop_gain_cdeg_per_cm_s", unit="cdeg/(cm/s)", default=10, minimum=0, maximum=1000,
+          section="project (ArduPilot LOIT_BRK_ACCEL)", disabled_by=0,
+          help="Stop (a fault's hover: no data ahead, attitude not known): lean against the GPS "
+               "velocity by this per cm/s, up to brake_max_deg, to brake to a standstill "
+               "(10 = 1 deg per 0.1 m/s); 0 = neutral sticks only."),
     param(name="lean_in_passthrough", unit="bool", default=False,
           section="project", disabled_by=False,
           help="Also lean away from a near obstacle while the pilot passes through."),
@@ -114,6 +119,15 @@ def _scale(e, pct, limit):
         return v if v < limit else limit
     v = ((-e) * pct) // 100
     return -v if v < limit else -limit
+
+
+def _limit(v, top):
+    """v limited to [-top, top]."""
+    if v > top:
+        return top
+    if v < -top:
+        return -top
+    return v
 
 
 def _mul_q(a, q, shift):
@@ -224,15 +238,18 @@ class Strategy:
             thr = self._clamped(pilot_us[0], 0)
         self.neutral(thr)
 
-    def hover(self, pilot_us, yaw_cdeg, prox, pos):
+    def hover(self, pilot_us, yaw_cdeg, prox, pos, stop=False):
         """No wide valley: neutral roll, pitch and yaw (hover_yaw), the pilot's throttle, plus the
-        lean-away from ``prox``."""
+        lean-away from ``prox``. stop (a fault's hover): also lean against the GPS velocity, and
+        yaw neutral (an angle-mode autopilot coasts on neutral sticks; this brakes it)."""
         self._begin()
         o = self.out_us
         self.neutral(self._clamped(pilot_us[0], 0))
-        if self.settings.hover_yaw == "pilot":
+        if self.settings.hover_yaw == "pilot" and not stop:
             o[3] = self._clamped(pilot_us[3], 3)
         self._lean(prox, pos, yaw_cdeg)
+        if stop:
+            self._stop_lean(pos, yaw_cdeg)
         base = self._pilot_roll_cdeg(pilot_us)
         if self.lean_roll_cdeg or base:
             o[1] = angle_cdeg_to_pwm_us(base + self.lean_roll_cdeg, self.cals[1])
@@ -382,6 +399,21 @@ class Strategy:
             self.allowed_cm_s = allowed
         self._best_excess = best
         return pick
+
+    def _stop_lean(self, pos, yaw_cdeg):
+        """Add a lean against the GPS velocity (body frame: forward and right components), of
+        stop_gain_cdeg_per_cm_s per cm/s, each limited to brake_max_deg."""
+        s = self.settings
+        g = s.stop_gain_cdeg_per_cm_s
+        if not g or not pos.vel_valid:
+            return
+        c = cos_q14(yaw_cdeg)
+        sn = sin_q14(yaw_cdeg)
+        fwd = (pos.vn_cm_s * c + pos.ve_cm_s * sn) >> 14
+        right = (pos.ve_cm_s * c - pos.vn_cm_s * sn) >> 14
+        top = s.brake_max_deg * 100
+        self.lean_pitch_cdeg += _limit(-fwd * g, top)
+        self.lean_roll_cdeg += _limit(-right * g, top)
 
     def _lean(self, prox, pos, yaw_cdeg):
         """ArduPilot-style lean away. 'distance': from the nearest certain cell, fraction = 1 - d /

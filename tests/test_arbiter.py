@@ -67,8 +67,9 @@ def test_every_sonar_silent_hovers_after_the_stale_time_instead_of_passing_throu
 
 def test_one_sonar_ahead_is_data_ahead_and_side_sonars_are_not():
     p = Pipeline(Config())
-    # the layout's sonars within ahead_half_deg (30) of the nose: A4, A5 (the MB1240), A6
-    assert p.ahead_mask == (1 << 4) | (1 << 5) | (1 << 6)
+    # the sonars whose beams reach within ahead_half_deg (30) of the nose: A4, A5 (the MB1240),
+    # A6, and the inner edges of A3 and A7
+    assert p.monitor.ahead_mask == 0b11111 << 3
     t = 0
     for k in range(30):
         t += STEP_US
@@ -78,7 +79,7 @@ def test_one_sonar_ahead_is_data_ahead_and_side_sonars_are_not():
     t = 0
     for k in range(30):
         t += STEP_US
-        q.step(sensor(t, fresh=0x7FF & ~p.ahead_mask), t)   # every side sonar, none ahead
+        q.step(sensor(t, fresh=0x7FF & ~p.monitor.ahead_mask), t)   # every side sonar, none ahead
     assert q.flags & P.FLAG_NO_DATA_AHEAD and q.mode == P.MODE_HOVER
 
 
@@ -269,3 +270,100 @@ def test_a_persistent_gps_jump_clears_the_map_instead_of_misplacing_it():
     assert sum(p.grid.cert) < mapped
     g = p.grid
     assert (g.origin_n, g.origin_e) == (p.x_cm // g.cell_cm - g.size // 2, p.y_cm // g.cell_cm - g.size // 2)
+
+
+def test_a_dead_mb1240_leaves_a_hole_ahead_that_its_neighbours_do_not_cover():
+    # GIVEN every sonar reporting, WHEN the MB1240 (A5, the only beam within 10 deg of the nose)
+    # stops: a hole; A4 stopping instead is covered by the MB1240's 60 deg arc
+    for gone, hole in ((5, True), (4, False)):
+        p = Pipeline(Config())
+        t = 0
+        for k in range(30):
+            t += STEP_US
+            p.step(sensor(t, fresh=0x7FF if k < 5 else 0x7FF & ~(1 << gone)), t)
+        assert p.sonar.dead == 1 << gone
+        assert bool(p.flags & P.FLAG_NO_DATA_AHEAD) == hole
+        assert (p.mode == P.MODE_HOVER) == hole   # no GPS velocity: it cannot fly on in the hole
+
+
+def test_stop_leans_against_the_gps_velocity_in_a_fault_hover():
+    from shared_algos.records import Position, Proximity
+    from shared_algos.strategy import Strategy
+    from shared_algos.rc import calibrations_from_settings
+    cfg = Config()
+    st = Strategy(calibrations_from_settings(cfg.rc, 4), cfg.strategy)
+    pos = Position()
+    pos.vel_valid = True
+    pos.vn_cm_s = 150          # flying north at 1.5 m/s, nose north
+    prox = Proximity(24)
+    st.hover(list(PILOT), 0, prox, pos, True)
+    g = cfg.strategy.stop_gain_cdeg_per_cm_s
+    assert st.lean_pitch_cdeg == -150 * g and st.lean_roll_cdeg == 0   # lean back
+    assert st.out_us[3] == st.cals[3].centre_us                        # yaw neutral
+    pos.vn_cm_s, pos.ve_cm_s = 0, -100   # drifting west, nose north: lean right (roll +)
+    st.hover(list(PILOT), 0, prox, pos, True)
+    assert st.lean_roll_cdeg == 100 * g and st.lean_pitch_cdeg == 0
+
+
+def test_a_lost_imu_hovers_and_stops():
+    p = Pipeline(Config())
+    t = 0
+    for k in range(10):
+        t += STEP_US
+        p.step(sensor(t), t)
+    m = sensor(t + STEP_US)
+    m.imu_flags = 0
+    assert p.step(m, t + STEP_US) == P.MODE_HOVER and p.flags & P.FLAG_NO_IMU
+    m = sensor(t + 2 * STEP_US, gyro=(32767, 0, 0))
+    assert p.step(m, t + 2 * STEP_US) == P.MODE_HOVER and p.flags & P.FLAG_IMU_SATURATED
+
+
+
+def test_an_echo_unchanged_while_the_vehicle_closes_in_is_stuck():
+    # GIVEN the vehicle flying north at 1 m/s (GPS fixes every step), WHEN the MB1240 reads 300 cm
+    # unchanged: stuck after stuck_move_readings readings once 60 cm were flown along its beam
+    p = Pipeline(Config())
+    s = p.settings
+    t = 0
+    lat = HOME[0]
+    flagged_at = None
+    for k in range(40):
+        t += STEP_US
+        lat += 45 if k >= 5 else 0    # about 5 cm north per step
+        rng = [RANGE_NO_ECHO] * 11
+        rng[5] = 300
+        p.step(sensor(t, ranges=rng, gps_seq=k, lat_e7=lat), t)
+        if p.sonar.stuck & (1 << 5) and flagged_at is None:
+            flagged_at = k
+    assert flagged_at is not None and p.sonar.dead & (1 << 5)
+    assert p.monitor.run_along_cm[5] >= s.stuck_move_cm
+    # hovering in place, the same echo is no evidence
+    q = Pipeline(Config())
+    t = 0
+    for k in range(40):
+        t += STEP_US
+        rng = [RANGE_NO_ECHO] * 11
+        rng[5] = 300
+        q.step(sensor(t, ranges=rng, gps_seq=k), t)
+    assert not q.sonar.stuck and not q.sonar.dead
+
+
+def test_no_echo_where_the_map_holds_an_obstacle_is_blind():
+    # GIVEN a certain cell straight ahead in the map (proximity, sector 0 at 200 cm),
+    # WHEN the MB1240 keeps answering "no echo": blind after blind_readings; an echo clears it
+    p = Pipeline(Config())
+    n = p.settings.blind_readings
+    t = 0
+    for k in range(n + 2):
+        t += STEP_US
+        for j in range(p.prox.sectors):
+            p.prox.sector_cm[j] = 200 if j in (0, 23) else -1
+        p.monitor.update(sensor(t), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
+        assert bool(p.sonar.blind & (1 << 5)) == (k + 1 >= n)
+    assert p.sonar.dead & (1 << 5) and not p.sonar.ahead
+    assert not p.sonar.blind & ~(1 << 5)      # an HC-SR04's 15 deg beam holds no whole sector
+    rng = [RANGE_NO_ECHO] * 11
+    rng[5] = 180
+    t += STEP_US
+    p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
+    assert not p.sonar.blind and not p.sonar.dead

@@ -5,6 +5,20 @@
 
 using namespace proto;
 
+static constexpr uint16_t ATTITUDE_UNKNOWN = FLAG_NO_IMU | FLAG_IMU_SATURATED | FLAG_AHRS_DEGENERATE;
+
+// rule 7: the way ahead is covered, or the vehicle can stop within the clear distance last known
+// in the hole (v^2 / 2a + brake_stop_cm < clear_cm, on the GPS velocity)
+bool fly_on(const SonarHealth &sonar, const Position &pos)
+{
+    if (sonar.ahead)
+        return true;
+    if (!pos.vel_valid || sonar.clear_cm == 0)
+        return false;
+    const int32_t v2 = (int32_t)pos.vn_cm_s * pos.vn_cm_s + (int32_t)pos.ve_cm_s * pos.ve_cm_s;
+    return params::STRATEGY_BRAKE_STOP_CM + v2 / (2 * params::STRATEGY_BRAKE_ACCEL_CM_S2) < (int32_t)sonar.clear_cm;
+}
+
 uint8_t avoid(Strategy &st, const uint16_t *pilot_raw_us, int32_t yaw_cdeg, const VfhDecision &dec,
               const Proximity &prox, const Position &pos, bool data_ahead)
 {
@@ -13,7 +27,11 @@ uint8_t avoid(Strategy &st, const uint16_t *pilot_raw_us, int32_t yaw_cdeg, cons
         st.implausible(pilot_raw_us);
         return MODE_FAILSAFE;
     }
-    if (d == VFH_HOVER || !data_ahead) {
+    if (!data_ahead) {
+        st.hover(pilot_raw_us, yaw_cdeg, prox, pos, true);
+        return MODE_HOVER;
+    }
+    if (d == VFH_HOVER) {
         st.hover(pilot_raw_us, yaw_cdeg, prox, pos);
         return MODE_HOVER;
     }
@@ -61,8 +79,11 @@ uint8_t arbitrate(Pipeline &pl, uint8_t event, uint32_t now_us, Outputs &out)
         } else if (rc.flags & FLAG_AVOID_OFF) {
             mode = MODE_PASSTHROUGH;
             st.pilot(rc.pilot_us);
+        } else if ((pl.att.flags & ATTITUDE_UNKNOWN) && st.plausible_pilot(rc.pilot_raw_us)) {
+            mode = MODE_HOVER;
+            st.hover(rc.pilot_raw_us, pl.att.yaw_cdeg, pl.prox, pl.pos, true);
         } else {
-            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos, pl.sonar.ahead);
+            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos, fly_on(pl.sonar, pl.pos));
         }
     }
     publish(out, mode, flags, pl.dec);

@@ -1,9 +1,9 @@
 // The one arbiter of modes (mirror of shared_algos/arbiter.py): from the stage records, the RC
 // state and the sensor watchdog, choose the mode and have the strategy shape the outputs. The
 // precedence, first that holds decides: watchdog (or a failed step) -> hover; RC lost ->
-// failsafe, hovering with the lean-away; switch off -> pass-through; implausible input ->
-// failsafe; no fresh data ahead -> hover; no wide valley -> hover; clear -> pass-through;
-// otherwise steer. A late SENSOR frame (EVENT_CLOCK) is decided on the last records.
+// failsafe, hovering with the lean-away; switch off -> pass-through; attitude not known -> hover,
+// stopping; implausible input -> failsafe; a hole in the coverage ahead that the vehicle cannot
+// stop within -> hover, stopping; no wide valley -> hover; clear -> pass-through; otherwise steer. A late SENSOR frame (EVENT_CLOCK) is decided on the last records.
 #pragma once
 #include <stdint.h>
 #include "records.h"
@@ -20,6 +20,8 @@ enum : uint8_t {
 
 // one decision into `out` from the pipeline's records; returns the mode
 uint8_t arbitrate(Pipeline &pl, uint8_t event, uint32_t now_us, Outputs &out);
+// rule 7: the way ahead covered, or a hole's clear distance the vehicle can still stop within
+bool fly_on(const SonarHealth &sonar, const Position &pos);
 // the avoidance rules (implausible input, hover, pass-through, steer) on strategy `st`
 uint8_t avoid(Strategy &st, const uint16_t *pilot_raw_us, int32_t yaw_cdeg, const VfhDecision &dec,
               const Proximity &prox, const Position &pos, bool data_ahead = true);

@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0x4568;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0x9c47;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -134,6 +134,7 @@ constexpr uint8_t STRATEGY_BRAKE_MODE = 1;  // "velocity"
 constexpr int32_t STRATEGY_BRAKE_ACCEL_CM_S2 = 150;  // cm/s^2
 constexpr int32_t STRATEGY_BRAKE_STOP_CM = 90;  // cm
 constexpr int32_t STRATEGY_BRAKE_GAIN_CDEG_PER_CM_S = 50;  // cdeg/(cm/s)
+constexpr int32_t STRATEGY_STOP_GAIN_CDEG_PER_CM_S = 10;  // cdeg/(cm/s)
 constexpr bool STRATEGY_LEAN_IN_PASSTHROUGH = true;  // bool
 constexpr uint8_t STRATEGY_ROLL_BLEND_REPLACE = 0;
 constexpr uint8_t STRATEGY_ROLL_BLEND_ADD = 1;
@@ -149,6 +150,9 @@ constexpr uint8_t STRATEGY_HOVER_YAW = 0;  // "pilot"
 constexpr int32_t PIPELINE_WATCHDOG_TIMEOUT_US = 200000;  // us
 constexpr int32_t PIPELINE_SONAR_STALE_US = 500000;  // us
 constexpr int32_t PIPELINE_STUCK_READINGS = 60;  // readings
+constexpr int32_t PIPELINE_STUCK_MOVE_READINGS = 5;  // readings
+constexpr int32_t PIPELINE_STUCK_MOVE_CM = 60;  // cm
+constexpr int32_t PIPELINE_BLIND_READINGS = 3;  // readings
 constexpr int32_t PIPELINE_FAILSAFE_HOLD_US = 1000000;  // us
 constexpr int32_t PIPELINE_FAILSAFE_THROTTLE_US = 950;  // us
 constexpr int32_t PIPELINE_SWITCH_CHANNEL = 5;  // channel

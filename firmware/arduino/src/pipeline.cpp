@@ -58,13 +58,7 @@ void Pipeline::init()
         timing[k] = 0;
     scaler_key = 0xFF;
     prox.sector_cm = vfh.sector_near_cm;
-    ahead_mask = 0;
-    const int32_t half = params::PIPELINE_AHEAD_HALF_DEG * 100;
-    for (uint8_t i = 0; i < N_SONARS; i++) {
-        const int32_t b = (int16_t)pgm_read_word(&tables::SONAR_BEARING_CDEG[i]);
-        if (-half <= b && b <= half)
-            ahead_mask |= (uint16_t)(1u << i);
-    }
+    monitor.init();
     reset();
 }
 
@@ -86,13 +80,9 @@ void Pipeline::reset()
     vel_fix_us = 0;
     vel_n_cm_s = vel_e_cm_s = 0;
     loops = 0;
-    for (uint8_t i = 0; i < N_SONARS; i++) {
+    for (uint8_t i = 0; i < N_SONARS; i++)
         ranges_cm[i] = RANGE_INVALID;
-        last_fresh_us[i] = 0;
-        same_count[i] = 0;
-        last_echo[i] = 0;
-    }
-    ever_fresh = 0;
+    monitor.reset();
     att.reset();
     pos.reset();
     sonar.reset();
@@ -262,58 +252,16 @@ void Pipeline::gps_velocity(const SensorMsg &m, uint32_t now_us)
     vel_fix_us = now_us;
 }
 
-// latest usable range per sonar into ranges_cm (stale or dead -> RANGE_INVALID), then the local
+// sonar health (SonarMonitor) -> sonar and ranges_cm (unusable -> RANGE_INVALID), then the local
 // grid from them; a sonar is used only in the step where it is fresh
 void Pipeline::sonars(const SensorMsg &m, uint32_t now_us)
 {
-    const uint16_t stuck = params::PIPELINE_STUCK_READINGS;
-    uint16_t dead = sonar.dead;
-    uint16_t used = 0;
-    uint16_t bit = 1;   // a running mask: the AVR shifts one bit per cycle
-    for (uint8_t i = 0; i < N_SONARS; i++, bit <<= 1) {
-        const uint16_t r = m.range_cm[i];
-        if ((m.sonar_fresh & bit) && r != RANGE_INVALID) {
-            used |= bit;
-            last_fresh_us[i] = now_us;
-            ever_fresh |= bit;
-            if (stuck && r != RANGE_NO_ECHO && r == last_echo[i]) {
-                if (same_count[i] < 65535)
-                    same_count[i]++;
-            } else {
-                same_count[i] = 0;
-            }
-            last_echo[i] = r;
-            if (stuck && same_count[i] >= stuck)
-                dead |= bit;
-            else
-                dead &= ~bit;
-            ranges_cm[i] = (dead & bit) ? RANGE_INVALID : r;
-        } else {
-            ranges_cm[i] = RANGE_INVALID;
-            if ((ever_fresh & bit) && now_us - last_fresh_us[i] > (uint32_t)params::PIPELINE_SONAR_STALE_US)
-                dead |= bit;
-        }
-    }
-    sonar.dead = dead;
-    sonar.used = used & ~dead;
-    sonar.ahead = fresh_ahead(now_us, dead);
+    monitor.update(m, now_us, pos, att.yaw_cdeg, prox, sonar, ranges_cm);
     // a reading taken this step outside its sonar's limits (sonars that did not fire are passed as
     // RANGE_INVALID and are not an error)
     sonar.invalid = local.update(ranges_cm) & sonar.used;
-    sonar.flags = (uint16_t)((dead ? FLAG_SONAR_DEAD : 0) | (sonar.invalid ? FLAG_SONAR_INVALID : 0)
-                             | (sonar.ahead ? 0 : FLAG_NO_DATA_AHEAD));
-}
-
-// some sonar looking ahead gave a usable reading within sonar_stale_us and is not dead (no data
-// ahead is never free: PX4's CP_GO_NO_DATA = 0)
-bool Pipeline::fresh_ahead(uint32_t now_us, uint16_t dead) const
-{
-    const uint16_t ok = (uint16_t)(ahead_mask & ~dead & ever_fresh);
-    uint16_t bit = 1;
-    for (uint8_t i = 0; i < N_SONARS; i++, bit <<= 1)
-        if ((ok & bit) && now_us - last_fresh_us[i] <= (uint32_t)params::PIPELINE_SONAR_STALE_US)
-            return true;
-    return false;
+    if (sonar.invalid)
+        sonar.flags |= FLAG_SONAR_INVALID;
 }
 
 void Pipeline::rc_input(const SensorMsg &m, uint32_t now_us)

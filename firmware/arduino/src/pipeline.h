@@ -15,6 +15,7 @@
 #include "vfh.h"
 #include "strategy.h"
 #include "records.h"
+#include "sonar_health.h"
 #include "arbiter.h"
 #if defined(AVOID_LITERAL)
 #include "literal.h"
@@ -42,12 +43,8 @@ struct Pipeline {
     Strategy strategy;
     RcCalibration cals[4];
 
+    SonarMonitor monitor;          // sonar health (sonar_health.h)
     uint16_t ranges_cm[N_SONARS];
-    uint32_t last_fresh_us[N_SONARS];
-    uint16_t ever_fresh;           // bit per sonar
-    uint16_t last_echo[N_SONARS];
-    uint16_t same_count[N_SONARS];
-    uint16_t ahead_mask;           // sonars looking ahead (|bearing| <= pipeline.ahead_half_deg)
     uint32_t timing[6];            // ahrs, local_grid, global_grid, vfh, strategy, full_step
 
     bool has_prev_t;
@@ -90,7 +87,6 @@ struct Pipeline {
     void gps_velocity(const proto::SensorMsg &m, uint32_t now_us);
     bool jump_persisted(uint8_t nav_flags) const;
     void sonars(const proto::SensorMsg &m, uint32_t now_us);
-    bool fresh_ahead(uint32_t now_us, uint16_t dead) const;
     void rc_input(const proto::SensorMsg &m, uint32_t now_us);
     void map();
     int32_t target_cdeg() const;

@@ -23,13 +23,16 @@ struct Position {              // Pipeline::position (GPS dead reckoning, the re
     void reset() { x_cm = y_cm = 0; vel_valid = false; vn_cm_s = ve_cm_s = 0; reanchored = false; flags = 0; }
 };
 
-struct SonarHealth {           // Pipeline::sonars (and the local grid they feed)
-    uint16_t dead;             // bit i: sonar i flagged dead (stuck or stale)
+struct SonarHealth {           // Pipeline::sonars (SonarMonitor, sonar_health.h; the local grid)
+    uint16_t dead;             // bit i: sonar i flagged dead (stale, stuck or blind)
+    uint16_t stuck;            // bit i: sonar i stuck (the same echo)
+    uint16_t blind;            // bit i: sonar i blind ("no echo" where the map holds an obstacle)
     uint16_t used;             // bit i: sonar i's reading of this step went into the local grid
     uint16_t invalid;          // bit i: that reading was outside its sonar's limits
-    bool ahead;                // a sonar looking ahead is fresh (within sonar_stale_us) and not dead
+    bool ahead;                // every bearing ahead is in the beam of a fresh sonar not dead
+    uint16_t clear_cm;         // with a hole ahead: the clear distance last known there, cm
     uint16_t flags;            // FLAG_SONAR_DEAD | FLAG_SONAR_INVALID | FLAG_NO_DATA_AHEAD
-    void reset() { dead = used = invalid = flags = 0; ahead = false; }
+    void reset() { dead = stuck = blind = used = invalid = clear_cm = flags = 0; ahead = false; }
 };
 
 struct RcState {               // Pipeline::rc

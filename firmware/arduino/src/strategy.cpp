@@ -239,6 +239,30 @@ void Strategy::lean(const Proximity &prox, const Position &pos, int32_t yaw_cdeg
     lean_pitch_cdeg = -mul_q(ln, cos_q14(rel), 14);
 }
 
+static int32_t limit(int32_t v, int32_t top)
+{
+    if (v > top)
+        return top;
+    if (v < -top)
+        return -top;
+    return v;
+}
+
+// a fault's hover: lean against the GPS velocity (body frame), stop_gain per cm/s, each axis
+// limited to brake_max_deg
+void Strategy::stop_lean(const Position &pos, int32_t yaw_cdeg)
+{
+    const int32_t g = params::STRATEGY_STOP_GAIN_CDEG_PER_CM_S;
+    if (!g || !pos.vel_valid)
+        return;
+    const int32_t c = cos_q14(yaw_cdeg), sn = sin_q14(yaw_cdeg);
+    const int32_t fwd = ((int32_t)pos.vn_cm_s * c + (int32_t)pos.ve_cm_s * sn) >> 14;
+    const int32_t right = ((int32_t)pos.ve_cm_s * c - (int32_t)pos.vn_cm_s * sn) >> 14;
+    const int32_t top = params::STRATEGY_BRAKE_MAX_DEG * 100;
+    lean_pitch_cdeg += limit(-fwd * g, top);
+    lean_roll_cdeg += limit(-right * g, top);
+}
+
 // the pilot's roll stick angle when roll_blend is 'add' (keeps the pilot's drift corrections), else 0
 int32_t Strategy::pilot_roll_cdeg(const uint16_t *pilot_us) const
 {
@@ -282,13 +306,16 @@ void Strategy::implausible(const uint16_t *pilot_us)
     neutral(thr);
 }
 
-void Strategy::hover(const uint16_t *pilot_us, int32_t yaw_cdeg, const Proximity &prox, const Position &pos)
+void Strategy::hover(const uint16_t *pilot_us, int32_t yaw_cdeg, const Proximity &prox, const Position &pos,
+                     bool stop)
 {
     begin();
     neutral(clamp_pwm_us(pilot_us[0], cals[0]));
-    if (params::STRATEGY_HOVER_YAW == params::STRATEGY_HOVER_YAW_PILOT)
+    if (params::STRATEGY_HOVER_YAW == params::STRATEGY_HOVER_YAW_PILOT && !stop)
         out_us[3] = clamp_pwm_us(pilot_us[3], cals[3]);
     lean(prox, pos, yaw_cdeg);
+    if (stop)
+        stop_lean(pos, yaw_cdeg);
     const int32_t base = pilot_roll_cdeg(pilot_us);
     if (lean_roll_cdeg || base)
         out_us[1] = angle_cdeg_to_pwm_us(base + lean_roll_cdeg, cals[1]);

@@ -27,7 +27,8 @@ struct Strategy {
     void neutral(uint16_t throttle_us);
     void pilot(const uint16_t *pilot_us);
     void implausible(const uint16_t *pilot_us);
-    void hover(const uint16_t *pilot_us, int32_t yaw_cdeg, const Proximity &prox, const Position &pos);
+    void hover(const uint16_t *pilot_us, int32_t yaw_cdeg, const Proximity &prox, const Position &pos,
+               bool stop = false);
     void brake_hover(uint16_t throttle_us, int32_t yaw_cdeg, const Proximity &prox, const Position &pos);
     void passthrough(const uint16_t *pilot_us, int32_t yaw_cdeg, const VfhDecision &dec, const Proximity &prox,
                      const Position &pos);
@@ -42,6 +43,7 @@ struct Strategy {
     int32_t slow(const VfhDecision &dec, int32_t cos_e_q14) const;
     int32_t pilot_roll_cdeg(const uint16_t *pilot_us) const;
     void lean(const Proximity &prox, const Position &pos, int32_t yaw_cdeg);
+    void stop_lean(const Position &pos, int32_t yaw_cdeg);
     int8_t brake_sector_search(const Proximity &prox, const Position &pos, int32_t &best);
     bool plausible(uint16_t pwm_us, uint8_t k) const;
 };

@@ -1,0 +1,198 @@
+// See sonar_health.h. Statement for statement shared_algos/sonar_health.py.
+#include "sonar_health.h"
+#include "params_gen.h"
+#include "platform.h"
+#include "trig.h"
+
+using namespace proto;
+using tables::RANGE_NO_ECHO;
+using tables::RANGE_INVALID;
+
+static constexpr int32_t AHEAD_STEP_CDEG = 250;
+static constexpr int32_t MOVE_CLAMP_CM = 32767;
+
+static int32_t clamp_move(int32_t d)
+{
+    if (d > MOVE_CLAMP_CM)
+        return MOVE_CLAMP_CM;
+    if (d < -MOVE_CLAMP_CM)
+        return -MOVE_CLAMP_CM;
+    return d;
+}
+
+static int32_t bearing_cdeg(uint8_t i) { return (int16_t)pgm_read_word(&tables::SONAR_BEARING_CDEG[i]); }
+static int32_t half_beam_cdeg(uint8_t i) { return pgm_read_word(&tables::SONAR_BEAM_CDEG[i]) / 2; }
+static uint16_t max_cm(uint8_t i) { return pgm_read_word(&tables::SONAR_MAX_CM[i]); }
+
+void SonarMonitor::init()
+{
+    n_masks = 0;
+    ahead_mask = 0;
+    const int32_t half = params::PIPELINE_AHEAD_HALF_DEG * 100;
+    for (int32_t b = -half; b <= half; b += AHEAD_STEP_CDEG) {
+        uint16_t mk = 0;
+        for (uint8_t i = 0; i < N; i++) {
+            const int32_t off = b - bearing_cdeg(i);
+            if (-half_beam_cdeg(i) <= off && off <= half_beam_cdeg(i))
+                mk |= (uint16_t)(1u << i);
+        }
+        bool seen = false;
+        for (uint8_t k = 0; k < n_masks; k++)
+            if (masks[k] == mk)
+                seen = true;
+        if (mk && !seen && n_masks < MAX_MASKS) {
+            masks[n_masks++] = mk;
+            ahead_mask |= mk;
+        }
+    }
+    reset();
+}
+
+void SonarMonitor::reset()
+{
+    ever_fresh = 0;
+    prev_x_cm = prev_y_cm = 0;
+    for (uint8_t i = 0; i < N; i++) {
+        last_fresh_us[i] = 0;
+        last_echo[i] = 0;
+        same_count[i] = 0;
+        run_along_cm[i] = 0;
+        blind_count[i] = 0;
+        clear_cm[i] = 0;
+    }
+}
+
+void SonarMonitor::update(const SensorMsg &m, uint32_t now_us, const Position &pos, int32_t yaw_cdeg,
+                          const Proximity &prox, SonarHealth &h, uint16_t *ranges)
+{
+    uint16_t dead = h.dead, st = h.stuck, bl = h.blind, used = 0;
+    moved(pos, yaw_cdeg);
+    uint16_t bit = 1;
+    for (uint8_t i = 0; i < N; i++, bit <<= 1) {
+        const uint16_t r = m.range_cm[i];
+        if ((m.sonar_fresh & bit) && r != RANGE_INVALID) {
+            used |= bit;
+            last_fresh_us[i] = now_us;
+            ever_fresh |= bit;
+            st = stuck(i, r) ? (uint16_t)(st | bit) : (uint16_t)(st & ~bit);
+            bl = blind(i, r, yaw_cdeg, prox) ? (uint16_t)(bl | bit) : (uint16_t)(bl & ~bit);
+            if ((st | bl) & bit) {
+                dead |= bit;
+                clear_cm[i] = 0;
+            } else {
+                dead &= (uint16_t)~bit;
+                clear_cm[i] = r == RANGE_NO_ECHO ? max_cm(i) : r;
+            }
+            ranges[i] = (dead & bit) ? RANGE_INVALID : r;
+        } else {
+            ranges[i] = RANGE_INVALID;
+            if ((ever_fresh & bit) && now_us - last_fresh_us[i] > (uint32_t)params::PIPELINE_SONAR_STALE_US)
+                dead |= bit;
+        }
+    }
+    h.dead = dead;
+    h.stuck = st;
+    h.blind = bl;
+    h.used = (uint16_t)(used & ~dead);
+    h.ahead = covered(now_us, dead);
+    h.clear_cm = h.ahead ? 0 : clear_ahead(dead);
+    h.flags = (uint16_t)((dead ? FLAG_SONAR_DEAD : 0) | (h.ahead ? 0 : FLAG_NO_DATA_AHEAD));
+}
+
+void SonarMonitor::moved(const Position &pos, int32_t yaw_cdeg)
+{
+    int32_t dx = 0, dy = 0;
+    if (!(pos.flags & FLAG_NO_GPS)) {
+        dx = clamp_move(pos.x_cm - prev_x_cm);
+        dy = clamp_move(pos.y_cm - prev_y_cm);
+    }
+    prev_x_cm = pos.x_cm;
+    prev_y_cm = pos.y_cm;
+    if (!dx && !dy)
+        return;
+    const uint32_t flown = isqrt_u32((uint32_t)(dx * dx) + (uint32_t)(dy * dy));
+    for (uint8_t i = 0; i < N; i++) {
+        const uint16_t c = clear_cm[i];
+        clear_cm[i] = c > flown ? (uint16_t)(c - flown) : 0;
+        if (same_count[i]) {
+            const int32_t b = yaw_cdeg + bearing_cdeg(i);
+            const int32_t a = run_along_cm[i] + ((dx * cos_q14(b) + dy * sin_q14(b) + 8192) >> 14);
+            run_along_cm[i] = (int16_t)clamp_move(a);
+        }
+    }
+}
+
+bool SonarMonitor::stuck(uint8_t i, uint16_t r)
+{
+    if (r != RANGE_NO_ECHO && r == last_echo[i]) {
+        if (same_count[i] < 65535)
+            same_count[i]++;
+    } else {
+        same_count[i] = 0;
+        run_along_cm[i] = 0;
+    }
+    last_echo[i] = r;
+    const uint16_t c = same_count[i];
+    if (params::PIPELINE_STUCK_READINGS && c >= params::PIPELINE_STUCK_READINGS)
+        return true;
+    if (!params::PIPELINE_STUCK_MOVE_CM || c < params::PIPELINE_STUCK_MOVE_READINGS)
+        return false;
+    const int32_t along = run_along_cm[i];
+    return along >= params::PIPELINE_STUCK_MOVE_CM || -along >= params::PIPELINE_STUCK_MOVE_CM;
+}
+
+bool SonarMonitor::blind(uint8_t i, uint16_t r, int32_t yaw_cdeg, const Proximity &prox)
+{
+    const int32_t n_max = params::PIPELINE_BLIND_READINGS;
+    if (r != RANGE_NO_ECHO) {
+        blind_count[i] = 0;
+        return false;
+    }
+    if (n_max && map_contradicts(i, yaw_cdeg, prox) && blind_count[i] < 255)
+        blind_count[i]++;
+    return n_max && blind_count[i] >= n_max;
+}
+
+bool SonarMonitor::map_contradicts(uint8_t i, int32_t yaw_cdeg, const Proximity &prox) const
+{
+    const int32_t w = tables::VFH_SECTOR_CDEG;
+    const int32_t half = half_beam_cdeg(i);
+    int32_t lo = (yaw_cdeg + bearing_cdeg(i) - half) % 36000;   // the beam's left edge
+    if (lo < 0)
+        lo += 36000;
+    int32_t k = (lo + w - 1) / w;                                 // the first sector after it
+    int32_t start = k * w - lo;                                   // its start, from the edge
+    const int32_t far = (int32_t)(max_cm(i) * 3u / 4u);
+    while (start + w <= 2 * half) {
+        const int32_t d = prox.sector_cm[k % tables::VFH_SECTORS];
+        if (0 <= d && d <= far)
+            return true;
+        k++;
+        start += w;
+    }
+    return false;
+}
+
+bool SonarMonitor::covered(uint32_t now_us, uint16_t dead) const
+{
+    uint16_t good = 0;
+    const uint16_t ok = (uint16_t)(ahead_mask & ~dead & ever_fresh);
+    uint16_t bit = 1;
+    for (uint8_t i = 0; i < N; i++, bit <<= 1)
+        if ((ok & bit) && now_us - last_fresh_us[i] <= (uint32_t)params::PIPELINE_SONAR_STALE_US)
+            good |= bit;
+    for (uint8_t k = 0; k < n_masks; k++)
+        if (!(masks[k] & good))
+            return false;
+    return true;
+}
+
+uint16_t SonarMonitor::clear_ahead(uint16_t dead) const
+{
+    int32_t best = -1;
+    const uint16_t bad = (uint16_t)(ahead_mask & ~(ever_fresh & ~dead));
+    for (uint8_t i = 0; i < N; i++)
+        if ((bad & (1u << i)) && (best < 0 || clear_cm[i] < best))
+            best = clear_cm[i];
+    return best > 0 ? (uint16_t)best : 0;
+}
