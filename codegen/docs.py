@@ -52,7 +52,7 @@ overflow. Every good frame is delivered, and its sequence number counted: number
 `seq_gaps` (frames missing); a frame up to 15 numbers late that fills a gap is reordered (no
 longer missing); a number received already is a duplicate, and so is one farther behind, from
 which counting starts again (a sender that restarted). The decoder keeps the last two counts as
-`seq_reordered` and `seq_duplicates`; STATUS carries `seq_gaps`. Every
+`seq_reordered` and `seq_duplicates`; STATUS carries all three. Every
 field is an integer in a named unit: ranges in cm, IMU raw counts with their full-scale code, GPS
 fixes in 1e-7 deg, RC in us, timestamps in us, angles in centidegrees.
 

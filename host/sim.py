@@ -187,6 +187,7 @@ class Simulator:
             raise ValueError("--fault %s acts at a board's pins: only a target that models them takes it "
                              "(--target micropython-flight or avr-flight)" % ", ".join(
                                  f.text for f in self.faults.faults if f.kind in PIN_KINDS))
+        self._extra_flags = 0     # COMMAND flags of the replies to a late or repeated frame
 
     def _fix_offset_e7(self, north_m, east_m):
         """(dlat_e7, dlon_e7) of a GPS offset at the world's origin."""
@@ -309,8 +310,9 @@ class Simulator:
         self.vehicle.step(tally.out_us, dt)
         lap("vehicle")
         if self.faults.faults:
-            self.faults.observe(t_s + dt, applied.flags if applied is not None else 0,
-                                autopilot_failsafe=self.vehicle.autopilot.rc_failsafe)
+            flags = (applied.flags if applied is not None else 0) | self._extra_flags
+            self._extra_flags = 0
+            self.faults.observe(t_s + dt, flags, autopilot_failsafe=self.vehicle.autopilot.rc_failsafe)
         tally.steps += 1
         tally.path_m += math.hypot(st.x_m - x0, st.y_m - y0)
         clear = self.world.clearance_m(st.x_m, st.y_m) - self.vs.radius_m
@@ -394,17 +396,21 @@ class Simulator:
 
     def _exchange_with_link_faults(self, target, frame, t_us, action):
         """One exchange; 'duplicate' sends the frame twice, 'reorder' holds it back and sends it
-        after the next frame. The reply to the newest frame is the one the autopilot flies."""
+        after the next frame. The reply to the newest frame is the one the autopilot flies; the
+        flags of the other reply count for the fault's detection (self._extra_flags)."""
         held = self._held_frame
         if action == "reorder" and held is None:
             self._held_frame = frame
             return None
         cmd = target.exchange(frame, t_us)
+        extra = None
         if held is not None:
             self._held_frame = None
-            target.exchange(held, t_us)
+            extra = target.exchange(held, t_us)
         elif action == "duplicate":
-            target.exchange(frame, t_us)
+            extra = target.exchange(frame, t_us)
+        if extra is not None:
+            self._extra_flags |= extra.flags
         return cmd
 
     def _score_heading(self, tally, applied, mode_label):

@@ -190,7 +190,9 @@ class BoardEndpoint:
                          unknown_type=d.unknown_type & 0xFFFF, bad_length=d.bad_length & 0xFFFF,
                          overflow=d.overflow & 0xFFFF, garbage=d.garbage & 0xFFFFFFFF,
                          seq_gaps=d.seq_gaps & 0xFFFF, bad_payload=self.bad_payload & 0xFFFF,
-                         watchdog_trips=self.watchdog_trips & 0xFFFF)
+                         watchdog_trips=self.watchdog_trips & 0xFFFF,
+                         seq_duplicates=d.seq_duplicates & 0xFFFF,
+                         seq_reordered=d.seq_reordered & 0xFFFF)
 
     def grid_message(self):
         g = self.pipeline.grid

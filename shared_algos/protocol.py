@@ -197,6 +197,8 @@ STATUS_FIELDS = (
     ("seq_gaps", "H", 1, "frames missing by sequence number"),
     ("bad_payload", "H", 1, "well-formed frames with impossible contents"),
     ("watchdog_trips", "H", 1, "times the sensor watchdog forced a hover"),
+    ("seq_duplicates", "H", 1, "frames whose sequence number was received already"),
+    ("seq_reordered", "H", 1, "frames that came late and filled a gap"),
 )
 ERROR_FIELDS = (
     ("code", "B", 1, "ERR_* constant"),

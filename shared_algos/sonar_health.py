@@ -24,7 +24,7 @@ The way ahead (bearings within pipeline.ahead_half_deg of the nose, checked ever
 *covered* when every bearing there lies in the beam of a sonar that is fresh and not dead
 (``ahead``); a hole -> FLAG_NO_DATA_AHEAD. With a hole, ``clear_cm`` is the clear distance the
 sonars of the hole last reported (an echo's range, or the range of a "no echo"), less the distance
-flown since; 0 for a stuck or blind sonar, whose last readings are not to be trusted. The arbiter
+flown since (and less all of it once the vehicle has turned by half the beam's width); 0 for a stuck or blind sonar, whose last readings are not to be trusted. The arbiter
 (shared_algos.arbiter) lets the vehicle fly on while it can stop within that, and hovers after.
 """
 from array import array
@@ -32,7 +32,7 @@ from array import array
 from shared_algos import protocol as P
 from shared_algos._compat import const
 from shared_algos.sonar_layout import RANGE_INVALID, RANGE_NO_ECHO
-from shared_algos.trig import sin_q14, cos_q14, isqrt
+from shared_algos.trig import sin_q14, cos_q14, isqrt, wrap_signed_cdeg
 
 AHEAD_STEP_CDEG = const(250)   # the coverage of the way ahead is checked every 2.5 deg
 MOVE_CLAMP_CM = const(32767)   # displacements are clamped here (integer products stay in int32)
@@ -92,6 +92,7 @@ class SonarMonitor:
         self.ever_fresh = 0
         self.prev_x_cm = 0     # the position of the last step
         self.prev_y_cm = 0
+        self.prev_yaw_cdeg = 0
         for i in range(self.n):
             self.last_fresh_us[i] = 0
             self.last_echo[i] = 0
@@ -143,21 +144,28 @@ class SonarMonitor:
 
     def _moved(self, pos, yaw_cdeg):
         """The step's displacement (clamped to +-MOVE_CLAMP_CM, 0 without a GPS fix): along each
-        sonar's beam into the runs of identical echoes, and off every clear distance."""
+        sonar's beam into the runs of identical echoes, and off every clear distance; the step's
+        turn too, which moves a beam off the cone it found clear: a turn by half the beam width
+        uses the whole distance up."""
         dx = 0
         dy = 0
         if not pos.flags & P.FLAG_NO_GPS:
             dx = _clamp_move(pos.x_cm - self.prev_x_cm)
             dy = _clamp_move(pos.y_cm - self.prev_y_cm)
+        turn = wrap_signed_cdeg(yaw_cdeg - self.prev_yaw_cdeg)
+        if turn < 0:
+            turn = -turn
         self.prev_x_cm = pos.x_cm
         self.prev_y_cm = pos.y_cm
-        if not dx and not dy:
+        self.prev_yaw_cdeg = yaw_cdeg
+        if not dx and not dy and not turn:
             return
         flown = isqrt(dx * dx + dy * dy)
         for i in range(self.n):
             c = self.clear_cm[i]
-            self.clear_cm[i] = c - flown if c > flown else 0
-            if self.same_count[i]:
+            used = flown + (c * turn) // (self.layout.beam_cdeg[i] // 2)
+            self.clear_cm[i] = c - used if c > used else 0
+            if self.same_count[i] and (dx or dy):
                 b = yaw_cdeg + self.layout.bearing_cdeg[i]
                 a = self.run_along_cm[i] + ((dx * cos_q14(b) + dy * sin_q14(b) + 8192) >> 14)
                 self.run_along_cm[i] = _clamp_move(a)

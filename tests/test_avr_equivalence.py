@@ -907,8 +907,9 @@ def fault_frames(seed=12, n=420):
     """SENSOR frames at 20 Hz of a flight toward a wall with every fault the arbiter acts on:
     frames swapped, repeated and 1 us back (the clock holds), gyro and accel counts at their int16
     limits (attitude held), every sonar silent past sonar_stale_us and then the side ones only (no
-    data ahead: hover), the RC link lost near the wall while moving (the brake keeps acting), and
-    fixes 300 km from home (refused)."""
+    data ahead: hover), the MB1240 stuck while the vehicle closes in and then blind in front of the
+    wall the map holds (sonar health), the RC link lost near the wall while moving (the brake
+    keeps acting), and fixes 300 km from home (refused)."""
     rng = random.Random(seed)
     enc = P.Encoder()
     t = 2000000
@@ -922,6 +923,10 @@ def fault_frames(seed=12, n=420):
         m.range_cm = [0] * 11
         for i in (3, 4, 5, 6, 7):
             m.range_cm[i] = wall if rng.random() < 0.8 else 0
+        if 160 <= k < 190:
+            m.range_cm[5] = 250                                 # the MB1240 stuck
+        elif 270 <= k < 290:
+            m.range_cm[5] = 0                                   # the MB1240 blind
         m.sonar_fresh = 0x7FF
         if 100 <= k < 130:
             m.sonar_fresh = 0                                   # every sonar silent
@@ -938,7 +943,8 @@ def fault_frames(seed=12, n=420):
         if k % 4 == 0:
             seq = (seq + 1) & 0xFF
         # 300 km off for 2 s (refused), then a 20 m jump that persists (accepted: re-anchored)
-        m.lat_e7 = 249681000 + k * 9 + (27000000 if 300 <= k < 340 else 0) + (1800 if k >= 360 else 0)
+        m.lat_e7 = 249681000 + k * 9 + 40 * max(0, min(k, 190) - 160) \
+            + (27000000 if 300 <= k < 340 else 0) + (1800 if k >= 360 else 0)
         m.lon_e7 = 1211944000
         m.gps_fix = P.GPS_FIX_3D
         m.gps_sats = 8
@@ -977,9 +983,11 @@ def test_endpoint_faults_bit_exact(built, where):
     recs, want = [V.rec("R", bytes([P.BOARD_AVR]))], [b""]
     seen = 0
     modes = set()
+    health = 0
     for fr, now in frames:
         recs.append(V.rec("E", struct.pack("<I", now) + fr))
         want.append(py.feed(fr, now))
+        health |= (py.pipeline.sonar.stuck & (1 << 5) and 1) | (py.pipeline.sonar.blind & (1 << 5) and 2)
         for m in P.decode_all(want[-1]):
             if m.msg_type == P.MSG_COMMAND:
                 seen |= m.flags
@@ -999,3 +1007,4 @@ def test_endpoint_faults_bit_exact(built, where):
               P.FLAG_GPS_REJECTED, P.FLAG_BLOCKED):
         assert seen & f, P.FLAG_NAMES[f.bit_length() - 1]
     assert (P.MODE_HOVER, P.FLAG_NO_DATA_AHEAD) in modes and (P.MODE_FAILSAFE, P.FLAG_RC_LOST) in modes
+    assert health == 3, "the MB1240 was not found stuck (1) and blind (2): %d" % health

@@ -212,6 +212,8 @@ void BoardEndpoint::send_status()
     s.seq_gaps = d.seq_gaps;
     s.bad_payload = bad_payload;
     s.watchdog_trips = watchdog_trips;
+    s.seq_duplicates = d.seq_duplicates;
+    s.seq_reordered = d.seq_reordered;
     uint8_t buf[STATUS_LEN];
     pack(s, buf);
     out.frame(MSG_STATUS, buf, STATUS_LEN);

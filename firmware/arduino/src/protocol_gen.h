@@ -312,8 +312,8 @@ inline void pack(const TimingMsg &m, uint8_t *p) {
     for (uint16_t i = 0; i < 6; i++) wr_u32(p + 5 + 4 * i, (uint32_t)m.stage[i]);
 }
 
-// STATUS (0x22, board->host): 24 payload bytes
-constexpr uint16_t STATUS_LEN = 24;
+// STATUS (0x22, board->host): 28 payload bytes
+constexpr uint16_t STATUS_LEN = 28;
 constexpr uint16_t STATUS_FRAMES_OK_OFFSET = 0;  // uint32_t
 constexpr uint16_t STATUS_BAD_CRC_OFFSET = 4;  // uint16_t
 constexpr uint16_t STATUS_BAD_VERSION_OFFSET = 6;  // uint16_t
@@ -324,6 +324,8 @@ constexpr uint16_t STATUS_GARBAGE_OFFSET = 14;  // uint32_t
 constexpr uint16_t STATUS_SEQ_GAPS_OFFSET = 18;  // uint16_t
 constexpr uint16_t STATUS_BAD_PAYLOAD_OFFSET = 20;  // uint16_t
 constexpr uint16_t STATUS_WATCHDOG_TRIPS_OFFSET = 22;  // uint16_t
+constexpr uint16_t STATUS_SEQ_DUPLICATES_OFFSET = 24;  // uint16_t
+constexpr uint16_t STATUS_SEQ_REORDERED_OFFSET = 26;  // uint16_t
 struct StatusMsg {
     uint32_t frames_ok;  // good frames received
     uint16_t bad_crc;  // frames rejected: CRC mismatch
@@ -335,6 +337,8 @@ struct StatusMsg {
     uint16_t seq_gaps;  // frames missing by sequence number
     uint16_t bad_payload;  // well-formed frames with impossible contents
     uint16_t watchdog_trips;  // times the sensor watchdog forced a hover
+    uint16_t seq_duplicates;  // frames whose sequence number was received already
+    uint16_t seq_reordered;  // frames that came late and filled a gap
 };
 inline void unpack(const uint8_t *p, StatusMsg &m) {
     m.frames_ok = rd_u32(p + 0);
@@ -347,6 +351,8 @@ inline void unpack(const uint8_t *p, StatusMsg &m) {
     m.seq_gaps = rd_u16(p + 18);
     m.bad_payload = rd_u16(p + 20);
     m.watchdog_trips = rd_u16(p + 22);
+    m.seq_duplicates = rd_u16(p + 24);
+    m.seq_reordered = rd_u16(p + 26);
 }
 inline void pack(const StatusMsg &m, uint8_t *p) {
     wr_u32(p + 0, (uint32_t)m.frames_ok);
@@ -359,6 +365,8 @@ inline void pack(const StatusMsg &m, uint8_t *p) {
     wr_u16(p + 18, (uint16_t)m.seq_gaps);
     wr_u16(p + 20, (uint16_t)m.bad_payload);
     wr_u16(p + 22, (uint16_t)m.watchdog_trips);
+    wr_u16(p + 24, (uint16_t)m.seq_duplicates);
+    wr_u16(p + 26, (uint16_t)m.seq_reordered);
 }
 
 // ERROR (0x23, board->host): 5 payload bytes
@@ -515,7 +523,7 @@ inline uint16_t payload_len(uint8_t msg_type) {
     case 0x10: return 80;
     case 0x20: return 34;
     case 0x21: return 29;
-    case 0x22: return 24;
+    case 0x22: return 28;
     case 0x23: return 5;
     case 0x24: return 1159;
     case 0x25: return 19;

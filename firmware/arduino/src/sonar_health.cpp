@@ -52,6 +52,7 @@ void SonarMonitor::reset()
 {
     ever_fresh = 0;
     prev_x_cm = prev_y_cm = 0;
+    prev_yaw_cdeg = 0;
     for (uint8_t i = 0; i < N; i++) {
         last_fresh_us[i] = 0;
         last_echo[i] = 0;
@@ -106,15 +107,20 @@ void SonarMonitor::moved(const Position &pos, int32_t yaw_cdeg)
         dx = clamp_move(pos.x_cm - prev_x_cm);
         dy = clamp_move(pos.y_cm - prev_y_cm);
     }
+    int32_t turn = wrap_signed_cdeg(yaw_cdeg - prev_yaw_cdeg);
+    if (turn < 0)
+        turn = -turn;
     prev_x_cm = pos.x_cm;
     prev_y_cm = pos.y_cm;
-    if (!dx && !dy)
+    prev_yaw_cdeg = yaw_cdeg;
+    if (!dx && !dy && !turn)
         return;
-    const uint32_t flown = isqrt_u32((uint32_t)(dx * dx) + (uint32_t)(dy * dy));
+    const int32_t flown = (int32_t)isqrt_u32((uint32_t)(dx * dx) + (uint32_t)(dy * dy));
     for (uint8_t i = 0; i < N; i++) {
-        const uint16_t c = clear_cm[i];
-        clear_cm[i] = c > flown ? (uint16_t)(c - flown) : 0;
-        if (same_count[i]) {
+        const int32_t c = clear_cm[i];
+        const int32_t used = flown + (c * turn) / half_beam_cdeg(i);
+        clear_cm[i] = c > used ? (uint16_t)(c - used) : 0;
+        if (same_count[i] && (dx || dy)) {
             const int32_t b = yaw_cdeg + bearing_cdeg(i);
             const int32_t a = run_along_cm[i] + ((dx * cos_q14(b) + dy * sin_q14(b) + 8192) >> 14);
             run_along_cm[i] = (int16_t)clamp_move(a);

@@ -15,6 +15,7 @@ struct SonarMonitor {
     uint16_t ahead_mask;           // sonars that look ahead
     uint16_t ever_fresh;           // bit per sonar
     int32_t prev_x_cm, prev_y_cm;  // the position of the last step
+    int32_t prev_yaw_cdeg;         // and its yaw
     uint32_t last_fresh_us[N];
     uint16_t last_echo[N];
     uint16_t same_count[N];

@@ -12,7 +12,6 @@
 
 using namespace proto;
 
-static int32_t wrap_signed_cdeg(int32_t a) { return wrap_cdeg(a + 18000) - 18000; }
 
 // floor(m * pct / 100) for 0 <= m <= 18000: with m = 100 q + r it is q pct + floor(r pct / 100),
 // all 16-bit when r pct (< 100 pct) fits (pct <= 655: every gain in the parameter range but the

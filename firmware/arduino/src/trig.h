@@ -16,6 +16,8 @@ static inline int32_t wrap_cdeg(int32_t a)
     a %= FULL_TURN_CDEG;
     return a < 0 ? a + FULL_TURN_CDEG : a;
 }
+// angle wrapped to [-18000, 18000) (shared_algos.trig.wrap_signed_cdeg)
+static inline int32_t wrap_signed_cdeg(int32_t a) { return wrap_cdeg(a + 18000) - 18000; }
 int32_t angle_diff_cdeg(int32_t a_cdeg, int32_t b_cdeg);   // 0..18000
 int16_t sin_q14(int32_t angle_cdeg);
 static inline int16_t cos_q14(int32_t angle_cdeg) { return sin_q14(angle_cdeg + 9000); }
