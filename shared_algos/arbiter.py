@@ -22,8 +22,9 @@ Precedence (the first that holds decides):
 7. a hole in the sonars' coverage ahead (FLAG_NO_DATA_AHEAD, shared_algos.sonar_health) and the
    vehicle cannot stop within the clear distance last known there (at strategy.brake_accel_cm_s2,
    short of strategy.brake_stop_cm; without a GPS velocity it cannot) -> MODE_HOVER, stopping
-   (as 5).
-   While it can, rules 8-10 fly on, flagged.
+   (as 5). While it can, rules 8-10 fly on, flagged.
+   A stop (5 or 7) that lasts pipeline.stop_handover_us hands the vehicle to the autopilot:
+   throttle failsafe_throttle_us, below its FS_THR_VALUE, so its own failsafe lands it in place.
 8. the VFH found no wide valley (HOVER) -> MODE_HOVER: the pilot's throttle, the lean-away.
 9. the way is clear (strategy.clear_when) -> MODE_PASSTHROUGH.
 10. otherwise -> MODE_STEER toward the VFH direction.
@@ -48,6 +49,7 @@ def arbitrate(pl, event, now_us, out):
     rc = pl.rc
     st = pl.strategy
     flags = pl.att.flags | pl.pos.flags | pl.sonar.flags | rc.flags
+    stopping = False
     if event == EVENT_STALE or event == EVENT_FAULT:
         mode = MODE_HOVER
         st.neutral(rc.last_good_throttle_us)
@@ -66,16 +68,34 @@ def arbitrate(pl, event, now_us, out):
         elif rc.flags & P.FLAG_AVOID_OFF:
             mode = MODE_PASSTHROUGH
             st.pilot(rc.pilot_us)
-        elif pl.att.flags & ATTITUDE_UNKNOWN and st.plausible_pilot(rc.pilot_raw_us):
+        elif must_stop(pl) and st.plausible_pilot(rc.pilot_raw_us):
             mode = MODE_HOVER
             st.hover(rc.pilot_raw_us, pl.att.yaw_cdeg, pl.prox, pl.pos, True)
+            stopping = True
         else:
-            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos,
-                         fly_on(pl.sonar, pl.pos, st.settings))
-    _publish(out, mode, flags, pl.dec)
-    for ch in range(4):
-        out.out_us[ch] = st.out_us[ch]
+            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos)
+    if stopping:
+        _hand_over(pl, st, now_us, out)
+    else:
+        out.stop_since_us = -1
+    _publish(out, mode, flags, pl.dec, st)
     return mode
+
+
+def must_stop(pl):
+    """Rules 5 and 7: the attitude is not known, or a hole ahead the vehicle cannot fly on in."""
+    return bool(pl.att.flags & ATTITUDE_UNKNOWN) or not fly_on(pl.sonar, pl.pos, pl.strategy.settings)
+
+
+def _hand_over(pl, st, now_us, out):
+    """A stop that lasted pipeline.stop_handover_us: the throttle goes to failsafe_throttle_us,
+    below the autopilot's FS_THR_VALUE, so that its own failsafe lands in place on its own
+    position hold (the board's hover, on a GPS velocity alone, drifts)."""
+    s = pl.settings
+    if out.stop_since_us < 0:
+        out.stop_since_us = now_us
+    if s.stop_handover_us and now_us - out.stop_since_us > s.stop_handover_us:
+        st.out_us[0] = s.failsafe_throttle_us
 
 
 def fly_on(sonar, pos, sts):
@@ -89,16 +109,13 @@ def fly_on(sonar, pos, sts):
     return sts.brake_stop_cm + v2 // (2 * sts.brake_accel_cm_s2) < sonar.clear_cm
 
 
-def avoid(st, pilot_raw_us, yaw_cdeg, dec, prox, pos, data_ahead=True):
-    """Rules 6-10 (the avoidance proper) on strategy ``st``: returns the mode, st.out_us written.
-    data_ahead: rule 7's ``fly_on``."""
+def avoid(st, pilot_raw_us, yaw_cdeg, dec, prox, pos):
+    """Rules 6 and 8-10 (the avoidance proper) on strategy ``st``: returns the mode, st.out_us
+    written."""
     d = dec.direction_cdeg
     if not st.plausible_pilot(pilot_raw_us) or (d != HOVER and not (0 <= d < 36000)):
         st.implausible(pilot_raw_us)
         return MODE_FAILSAFE
-    if not data_ahead:
-        st.hover(pilot_raw_us, yaw_cdeg, prox, pos, True)
-        return MODE_HOVER
     if d == HOVER:
         st.hover(pilot_raw_us, yaw_cdeg, prox, pos)
         return MODE_HOVER
@@ -109,7 +126,8 @@ def avoid(st, pilot_raw_us, yaw_cdeg, dec, prox, pos, data_ahead=True):
     return MODE_STEER
 
 
-def _publish(out, mode, flags, dec):
+def _publish(out, mode, flags, dec, st):
+    """The decision into ``out``: mode, flags, direction and sector, the strategy's channels."""
     out.mode = mode
     out.flags = flags
     if mode == MODE_STEER and dec.direction_cdeg != HOVER:
@@ -118,3 +136,5 @@ def _publish(out, mode, flags, dec):
     else:
         out.direction_cdeg = P.DIRECTION_NONE
         out.sector = P.SECTOR_NONE
+    for ch in range(4):
+        out.out_us[ch] = st.out_us[ch]

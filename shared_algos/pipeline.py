@@ -71,6 +71,10 @@ PARAMS = (
           section="project", disabled_by=0,
           help="'No echo' readings since the last echo, each contradicted by a certain cell of the "
                "map inside the beam, before a sonar is flagged blind (dead); 0 disables."),
+    param(name="stop_handover_us", unit="us", default=5000000, minimum=0, maximum=60000000,
+          section="project (ArduPilot FS_THR_ENABLE)", disabled_by=0,
+          help="A fault's stop (no data ahead, attitude not known) that lasts this long sends "
+               "failsafe_throttle_us: the autopilot's own failsafe lands in place; 0 = hover on."),
     param(name="failsafe_hold_us", unit="us", default=1000000, minimum=0, maximum=10000000,
           section="project", disabled_by=None,
           help="RC lost: throttle held at its last value for this long, then failsafe_throttle_us."),

@@ -114,6 +114,7 @@ class Outputs:
         self.flags = 0                    # COMMAND.flags: every record's, plus BLOCKED / SENSOR_STALE
         self.direction_cdeg = DIRECTION_NONE   # steering direction, cdeg (COMMAND's "none" otherwise)
         self.sector = SECTOR_NONE              # steering sector (COMMAND's "none" otherwise)
+        self.stop_since_us = -1                # a fault's stop (arbiter rules 5, 7) began; -1: none
 
 
 def vfh_records(vfh, direction_cdeg, target_cdeg, dec, prox):

@@ -409,8 +409,9 @@ class Strategy:
             return
         c = cos_q14(yaw_cdeg)
         sn = sin_q14(yaw_cdeg)
-        fwd = (pos.vn_cm_s * c + pos.ve_cm_s * sn) >> 14
-        right = (pos.ve_cm_s * c - pos.vn_cm_s * sn) >> 14
+        # rounded, not floored: a floor's -0.5 cm/s bias would lean the hover into a slow drift
+        fwd = (pos.vn_cm_s * c + pos.ve_cm_s * sn + 8192) >> 14
+        right = (pos.ve_cm_s * c - pos.vn_cm_s * sn + 8192) >> 14
         top = s.brake_max_deg * 100
         self.lean_pitch_cdeg += _limit(-fwd * g, top)
         self.lean_roll_cdeg += _limit(-right * g, top)

@@ -367,3 +367,27 @@ def test_no_echo_where_the_map_holds_an_obstacle_is_blind():
     t += STEP_US
     p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
     assert not p.sonar.blind and not p.sonar.dead
+
+
+def test_a_stop_that_lasts_hands_the_vehicle_to_the_autopilots_failsafe():
+    # GIVEN a lost IMU: the board stops; AFTER stop_handover_us the throttle drops below the
+    # autopilot's FS_THR_VALUE (its own failsafe lands in place); the IMU back: the pilot's again
+    p = Pipeline(Config())
+    s = p.settings
+    t = 0
+    for k in range(10):
+        t += STEP_US
+        p.step(sensor(t), t)
+    start = t
+    thr = []
+    while t - start <= s.stop_handover_us + 4 * STEP_US:
+        t += STEP_US
+        m = sensor(t)
+        m.imu_flags = 0
+        assert p.step(m, t) == P.MODE_HOVER
+        thr.append((t - start, p.out_us[0]))
+    assert all(v == PILOT[0] for dt, v in thr if dt <= s.stop_handover_us)
+    assert all(v == s.failsafe_throttle_us for dt, v in thr if dt > s.stop_handover_us + STEP_US)
+    t += STEP_US
+    p.step(sensor(t), t)
+    assert p.out_us[0] == PILOT[0] and p.out.stop_since_us == -1

@@ -19,17 +19,31 @@ bool fly_on(const SonarHealth &sonar, const Position &pos)
     return params::STRATEGY_BRAKE_STOP_CM + v2 / (2 * params::STRATEGY_BRAKE_ACCEL_CM_S2) < (int32_t)sonar.clear_cm;
 }
 
+// rules 5 and 7: the attitude is not known, or a hole ahead the vehicle cannot fly on in
+static bool must_stop(const Pipeline &pl)
+{
+    return (pl.att.flags & ATTITUDE_UNKNOWN) || !fly_on(pl.sonar, pl.pos);
+}
+
+// a stop that lasted pipeline.stop_handover_us: failsafe_throttle_us, below the autopilot's
+// FS_THR_VALUE, so that its own failsafe lands in place on its own position hold
+static void hand_over(Strategy &st, uint32_t now_us, Outputs &out)
+{
+    if (!out.stopping) {
+        out.stopping = true;
+        out.stop_since_us = now_us;
+    }
+    if (params::PIPELINE_STOP_HANDOVER_US && now_us - out.stop_since_us > (uint32_t)params::PIPELINE_STOP_HANDOVER_US)
+        st.out_us[0] = (uint16_t)params::PIPELINE_FAILSAFE_THROTTLE_US;
+}
+
 uint8_t avoid(Strategy &st, const uint16_t *pilot_raw_us, int32_t yaw_cdeg, const VfhDecision &dec,
-              const Proximity &prox, const Position &pos, bool data_ahead)
+              const Proximity &prox, const Position &pos)
 {
     const int32_t d = dec.direction_cdeg;
     if (!st.plausible_pilot(pilot_raw_us) || (d != VFH_HOVER && !(0 <= d && d < 36000))) {
         st.implausible(pilot_raw_us);
         return MODE_FAILSAFE;
-    }
-    if (!data_ahead) {
-        st.hover(pilot_raw_us, yaw_cdeg, prox, pos, true);
-        return MODE_HOVER;
     }
     if (d == VFH_HOVER) {
         st.hover(pilot_raw_us, yaw_cdeg, prox, pos);
@@ -62,6 +76,7 @@ uint8_t arbitrate(Pipeline &pl, uint8_t event, uint32_t now_us, Outputs &out)
     Strategy &st = pl.strategy;
     uint16_t flags = (uint16_t)(pl.att.flags | pl.pos.flags | pl.sonar.flags | rc.flags);
     uint8_t mode;
+    bool stopping = false;
     if (event == EVENT_STALE || event == EVENT_FAULT) {
         mode = MODE_HOVER;
         st.neutral(rc.last_good_throttle_us);
@@ -79,13 +94,18 @@ uint8_t arbitrate(Pipeline &pl, uint8_t event, uint32_t now_us, Outputs &out)
         } else if (rc.flags & FLAG_AVOID_OFF) {
             mode = MODE_PASSTHROUGH;
             st.pilot(rc.pilot_us);
-        } else if ((pl.att.flags & ATTITUDE_UNKNOWN) && st.plausible_pilot(rc.pilot_raw_us)) {
+        } else if (must_stop(pl) && st.plausible_pilot(rc.pilot_raw_us)) {
             mode = MODE_HOVER;
             st.hover(rc.pilot_raw_us, pl.att.yaw_cdeg, pl.prox, pl.pos, true);
+            stopping = true;
         } else {
-            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos, fly_on(pl.sonar, pl.pos));
+            mode = avoid(st, rc.pilot_raw_us, pl.att.yaw_cdeg, pl.dec, pl.prox, pl.pos);
         }
     }
+    if (stopping)
+        hand_over(st, now_us, out);
+    else
+        out.stopping = false;
     publish(out, mode, flags, pl.dec);
     for (uint8_t ch = 0; ch < 4; ch++)
         out.out_us[ch] = st.out_us[ch];

@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0x9c47;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0xab8a;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -153,6 +153,7 @@ constexpr int32_t PIPELINE_STUCK_READINGS = 60;  // readings
 constexpr int32_t PIPELINE_STUCK_MOVE_READINGS = 5;  // readings
 constexpr int32_t PIPELINE_STUCK_MOVE_CM = 60;  // cm
 constexpr int32_t PIPELINE_BLIND_READINGS = 3;  // readings
+constexpr int32_t PIPELINE_STOP_HANDOVER_US = 5000000;  // us
 constexpr int32_t PIPELINE_FAILSAFE_HOLD_US = 1000000;  // us
 constexpr int32_t PIPELINE_FAILSAFE_THROTTLE_US = 950;  // us
 constexpr int32_t PIPELINE_SWITCH_CHANNEL = 5;  // channel

@@ -83,12 +83,16 @@ struct Outputs {               // arbitrate
     uint16_t flags;            // COMMAND.flags
     uint16_t direction_cdeg;   // steering direction, or DIRECTION_NONE
     uint8_t sector;            // steering sector, or SECTOR_NONE
+    bool stopping;             // a fault's stop (arbiter rules 5, 7) is on (Python stop_since_us >= 0)
+    uint32_t stop_since_us;    // and began then
     void reset()
     {
         mode = proto::MODE_HOVER;
         flags = 0;
         direction_cdeg = proto::DIRECTION_NONE;
         sector = proto::SECTOR_NONE;
+        stopping = false;
+        stop_since_us = 0;
     }
 };
 

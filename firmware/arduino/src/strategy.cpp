@@ -255,8 +255,9 @@ void Strategy::stop_lean(const Position &pos, int32_t yaw_cdeg)
     if (!g || !pos.vel_valid)
         return;
     const int32_t c = cos_q14(yaw_cdeg), sn = sin_q14(yaw_cdeg);
-    const int32_t fwd = ((int32_t)pos.vn_cm_s * c + (int32_t)pos.ve_cm_s * sn) >> 14;
-    const int32_t right = ((int32_t)pos.ve_cm_s * c - (int32_t)pos.vn_cm_s * sn) >> 14;
+    // rounded, not floored: a floor's -0.5 cm/s bias would lean the hover into a slow drift
+    const int32_t fwd = ((int32_t)pos.vn_cm_s * c + (int32_t)pos.ve_cm_s * sn + 8192) >> 14;
+    const int32_t right = ((int32_t)pos.ve_cm_s * c - (int32_t)pos.vn_cm_s * sn + 8192) >> 14;
     const int32_t top = params::STRATEGY_BRAKE_MAX_DEG * 100;
     lean_pitch_cdeg += limit(-fwd * g, top);
     lean_roll_cdeg += limit(-right * g, top);
