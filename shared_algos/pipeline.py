@@ -57,10 +57,10 @@ PARAMS = (
     param(name="sonar_stale_us", unit="us", default=500000, minimum=50000, maximum=10000000,
           section="project (PX4 500 ms)", disabled_by=None,
           help="A sonar not fired for this long counts as unknown."),
-    param(name="stuck_readings", unit="readings", default=60, minimum=0, maximum=10000,
+    param(name="stuck_readings", unit="readings", default=60, minimum=0, maximum=255,
           section="project", disabled_by=0,
           help="Identical fresh echoes in a row before a sonar is flagged dead; 0 disables."),
-    param(name="stuck_move_readings", unit="readings", default=5, minimum=1, maximum=10000,
+    param(name="stuck_move_readings", unit="readings", default=5, minimum=1, maximum=255,
           section="project", disabled_by=None,
           help="Identical fresh echoes in a row that, with the vehicle moved stuck_move_cm along "
                "the beam, flag a sonar stuck (dead)."),

@@ -82,7 +82,7 @@ class SonarMonitor:
         self.far_cm = array("H", [(layout.max_cm[i] * 3) // 4 for i in range(n)])
         self.last_fresh_us = [0] * n
         self.last_echo = array("H", [0] * n)
-        self.same_count = array("H", [0] * n)
+        self.same_count = array("B", [0] * n)   # identical echoes in a row (saturates at 255)
         self.run_along_cm = array("h", [0] * n)   # motion along the beam over the run of identical echoes
         self.blind_count = array("B", [0] * n)
         self.clear_cm = array("H", [0] * n)       # last clear distance each sonar reported, less the flight since
@@ -174,7 +174,7 @@ class SonarMonitor:
         """Sonar i's fresh reading r extends or ends a run of identical echoes: stuck?"""
         s = self.settings
         if r != RANGE_NO_ECHO and r == self.last_echo[i]:
-            if self.same_count[i] < 65535:
+            if self.same_count[i] < 255:
                 self.same_count[i] += 1
         else:
             self.same_count[i] = 0

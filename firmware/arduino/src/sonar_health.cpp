@@ -8,7 +8,6 @@ using namespace proto;
 using tables::RANGE_NO_ECHO;
 using tables::RANGE_INVALID;
 
-static constexpr int32_t AHEAD_STEP_CDEG = 250;
 static constexpr int32_t MOVE_CLAMP_CM = 32767;
 
 static int32_t clamp_move(int32_t d)
@@ -26,25 +25,6 @@ static uint16_t max_cm(uint8_t i) { return pgm_read_word(&tables::SONAR_MAX_CM[i
 
 void SonarMonitor::init()
 {
-    n_masks = 0;
-    ahead_mask = 0;
-    const int32_t half = params::PIPELINE_AHEAD_HALF_DEG * 100;
-    for (int32_t b = -half; b <= half; b += AHEAD_STEP_CDEG) {
-        uint16_t mk = 0;
-        for (uint8_t i = 0; i < N; i++) {
-            const int32_t off = b - bearing_cdeg(i);
-            if (-half_beam_cdeg(i) <= off && off <= half_beam_cdeg(i))
-                mk |= (uint16_t)(1u << i);
-        }
-        bool seen = false;
-        for (uint8_t k = 0; k < n_masks; k++)
-            if (masks[k] == mk)
-                seen = true;
-        if (mk && !seen && n_masks < MAX_MASKS) {
-            masks[n_masks++] = mk;
-            ahead_mask |= mk;
-        }
-    }
     reset();
 }
 
@@ -131,14 +111,14 @@ void SonarMonitor::moved(const Position &pos, int32_t yaw_cdeg)
 bool SonarMonitor::stuck(uint8_t i, uint16_t r)
 {
     if (r != RANGE_NO_ECHO && r == last_echo[i]) {
-        if (same_count[i] < 65535)
+        if (same_count[i] < 255)
             same_count[i]++;
     } else {
         same_count[i] = 0;
         run_along_cm[i] = 0;
     }
     last_echo[i] = r;
-    const uint16_t c = same_count[i];
+    const uint8_t c = same_count[i];
     if (params::PIPELINE_STUCK_READINGS && c >= params::PIPELINE_STUCK_READINGS)
         return true;
     if (!params::PIPELINE_STUCK_MOVE_CM || c < params::PIPELINE_STUCK_MOVE_READINGS)
@@ -182,13 +162,13 @@ bool SonarMonitor::map_contradicts(uint8_t i, int32_t yaw_cdeg, const Proximity 
 bool SonarMonitor::covered(uint32_t now_us, uint16_t dead) const
 {
     uint16_t good = 0;
-    const uint16_t ok = (uint16_t)(ahead_mask & ~dead & ever_fresh);
+    const uint16_t ok = (uint16_t)(tables::SONAR_AHEAD_MASK & ~dead & ever_fresh);
     uint16_t bit = 1;
     for (uint8_t i = 0; i < N; i++, bit <<= 1)
         if ((ok & bit) && now_us - last_fresh_us[i] <= (uint32_t)params::PIPELINE_SONAR_STALE_US)
             good |= bit;
-    for (uint8_t k = 0; k < n_masks; k++)
-        if (!(masks[k] & good))
+    for (uint8_t k = 0; k < tables::SONAR_AHEAD_MASKS_LEN; k++)
+        if (!(pgm_read_word(&tables::SONAR_AHEAD_MASKS[k]) & good))
             return false;
     return true;
 }
@@ -196,7 +176,7 @@ bool SonarMonitor::covered(uint32_t now_us, uint16_t dead) const
 uint16_t SonarMonitor::clear_ahead(uint16_t dead) const
 {
     int32_t best = -1;
-    const uint16_t bad = (uint16_t)(ahead_mask & ~(ever_fresh & ~dead));
+    const uint16_t bad = (uint16_t)(tables::SONAR_AHEAD_MASK & ~(ever_fresh & ~dead));
     for (uint8_t i = 0; i < N; i++)
         if ((bad & (1u << i)) && (best < 0 || clear_cm[i] < best))
             best = clear_cm[i];

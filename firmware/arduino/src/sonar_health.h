@@ -9,16 +9,13 @@
 
 struct SonarMonitor {
     static constexpr uint8_t N = tables::SONAR_COUNT;
-    static constexpr uint8_t MAX_MASKS = 16;
-    uint16_t masks[MAX_MASKS];     // coverage masks of the way ahead (coverage_masks)
-    uint8_t n_masks;
-    uint16_t ahead_mask;           // sonars that look ahead
+    // the coverage masks of the way ahead are tables::SONAR_AHEAD_MASKS (generated, in flash)
     uint16_t ever_fresh;           // bit per sonar
     int32_t prev_x_cm, prev_y_cm;  // the position of the last step
     int32_t prev_yaw_cdeg;         // and its yaw
     uint32_t last_fresh_us[N];
     uint16_t last_echo[N];
-    uint16_t same_count[N];
+    uint8_t same_count[N];         // identical echoes in a row (saturates at 255)
     int16_t run_along_cm[N];       // motion along the beam over the run of identical echoes
     uint8_t blind_count[N];
     uint16_t clear_cm[N];          // last clear distance each sonar reported, less the flight since

@@ -34,6 +34,10 @@ extern const uint8_t SONAR_GROUP_OF[11] PROGMEM;
 // each group's slot: its slowest sonar's measurement cycle, ms
 constexpr uint16_t SONAR_GROUP_SLOT_MS_LEN = 2;
 extern const uint16_t SONAR_GROUP_SLOT_MS[2] PROGMEM;
+// sonars whose beams cover each bearing ahead (sonar_health.coverage_masks)
+constexpr uint16_t SONAR_AHEAD_MASKS_LEN = 5;
+extern const uint16_t SONAR_AHEAD_MASKS[5] PROGMEM;
+constexpr uint16_t SONAR_AHEAD_MASK = 248;  // the sonars that look ahead (every coverage mask ORed)
 constexpr uint8_t LOCAL_ROWS = 8;
 constexpr uint8_t LOCAL_COLS = 10;
 constexpr uint8_t LOCAL_CELL_CM = 80;
@@ -142,6 +146,9 @@ const uint8_t SONAR_GROUP_OF[11] PROGMEM = {
 };
 const uint16_t SONAR_GROUP_SLOT_MS[2] PROGMEM = {
     60, 100,
+};
+const uint16_t SONAR_AHEAD_MASKS[5] PROGMEM = {
+    40, 32, 48, 96, 160,
 };
 const uint16_t LOCAL_BEAM_START[12] PROGMEM = {
     0, 5, 14, 23, 32, 41, 91, 100, 109, 118, 127, 132,
