@@ -14,10 +14,12 @@ A sonar is *dead* (its readings are unknown, never free; FLAG_SONAR_DEAD, a ``de
   along the sonar's beam (with a GPS fix): the range to anything that reflects changes then,
   unless the surface runs parallel to the motion, which noise makes plain;
 - **blind**: since its last echo, pipeline.blind_readings of its "no echo" readings were
-  contradicted by the map: a VFH sector lying wholly inside its beam holds a certain cell
-  (Proximity.sector_cm, from the last step) nearer than 3/4 of its range. Only a beam at least
-  two sectors wide can contain a sector (the MB1240's 60 deg, not an HC-SR04's 15 deg), so a
-  blind HC-SR04 is not detected: A4 and A6 lie inside the MB1240's arc, which covers for them.
+  contradicted: by the map (a VFH sector lying wholly inside its beam holds a certain cell,
+  Proximity.sector_cm of the last step, nearer than 3/4 of its range), or by a sonar whose beam
+  lies inside its own (an echo nearer than 3/8 of its range, within sonar_stale_us). Only a beam
+  at least two sectors wide can contain a sector or another beam (the MB1240's 60 deg, not an
+  HC-SR04's 15 deg), so a blind HC-SR04 is not detected: A4 and A6 lie inside the MB1240's arc,
+  which covers for them.
 An echo clears a stuck or blind sonar; a fresh reading clears a stale one.
 
 The way ahead (bearings within pipeline.ahead_half_deg of the nose, checked every 2.5 deg) is
@@ -56,6 +58,23 @@ def coverage_masks(layout, half_cdeg):
     return array("H", masks)
 
 
+def inner_masks(layout):
+    """Per sonar, the mask of the other sonars whose beams lie wholly inside its own (the front
+    HC-SR04s A4 and A6 inside the MB1240's 60 deg): what one of them echoes, it must hear too.
+    Returns an array 'H'."""
+    n = layout.count
+    out = array("H", [0] * n)
+    for i in range(n):
+        hi = layout.beam_cdeg[i] // 2
+        for j in range(n):
+            hj = layout.beam_cdeg[j] // 2
+            bi = layout.bearing_cdeg[i]
+            bj = layout.bearing_cdeg[j]
+            if j != i and bi - hi <= bj - hj and bj + hj <= bi + hi:
+                out[i] |= 1 << j
+    return out
+
+
 def _clamp_move(d):
     if d > MOVE_CLAMP_CM:
         return MOVE_CLAMP_CM
@@ -80,6 +99,7 @@ class SonarMonitor:
             ahead |= mk
         self.ahead_mask = ahead           # sonars that look ahead
         self.far_cm = array("H", [(layout.max_cm[i] * 3) // 4 for i in range(n)])
+        self.inner = inner_masks(layout)
         self.last_fresh_us = [0] * n
         self.last_echo = array("H", [0] * n)
         self.same_count = array("B", [0] * n)   # identical echoes in a row (saturates at 255)
@@ -121,7 +141,7 @@ class SonarMonitor:
                 self.last_fresh_us[i] = now_us
                 self.ever_fresh |= bit
                 stuck = (stuck | bit) if self._stuck(i, r) else (stuck & ~bit)
-                blind = (blind | bit) if self._blind(i, r, yaw_cdeg, prox) else (blind & ~bit)
+                blind = (blind | bit) if self._blind(i, r, yaw_cdeg, prox, now_us, dead) else (blind & ~bit)
                 if (stuck | blind) & bit:
                     dead |= bit
                     self.clear_cm[i] = 0
@@ -188,16 +208,34 @@ class SonarMonitor:
         along = self.run_along_cm[i]
         return along >= s.stuck_move_cm or -along >= s.stuck_move_cm
 
-    def _blind(self, i, r, yaw_cdeg, prox):
+    def _blind(self, i, r, yaw_cdeg, prox, now_us, dead):
         """Sonar i's fresh reading r: an echo clears it; a "no echo" that the map contradicts
         counts. Blind after blind_readings of them."""
         n_max = self.settings.blind_readings
         if r != RANGE_NO_ECHO:
             self.blind_count[i] = 0
             return False
-        if n_max and self._map_contradicts(i, yaw_cdeg, prox) and self.blind_count[i] < 255:
+        if n_max and (self._map_contradicts(i, yaw_cdeg, prox) or self._inner_echo(i, now_us, dead)) \
+                and self.blind_count[i] < 255:
             self.blind_count[i] += 1
         return n_max and self.blind_count[i] >= n_max
+
+    def _inner_echo(self, i, now_us, dead):
+        """A sonar not dead whose beam lies inside sonar i's gave, within sonar_stale_us, an echo nearer
+        than 3/8 of sonar i's range (half the map rule's reach: a thin pole echoes to an HC-SR04
+        farther than to the MB1240)."""
+        m = self.inner[i] & ~dead
+        if not m:
+            return False
+        near = self.far_cm[i] // 2
+        stale = self.settings.sonar_stale_us
+        for j in range(self.n):
+            if m & (1 << j):
+                e = self.last_echo[j]
+                if e != RANGE_NO_ECHO and e <= near and self.ever_fresh & (1 << j) \
+                        and now_us - self.last_fresh_us[j] <= stale:
+                    return True
+        return False
 
     def _map_contradicts(self, i, yaw_cdeg, prox):
         """A VFH sector wholly inside sonar i's beam holds a certain cell nearer than 3/4 of its

@@ -391,3 +391,18 @@ def test_a_stop_that_lasts_hands_the_vehicle_to_the_autopilots_failsafe():
     t += STEP_US
     p.step(sensor(t), t)
     assert p.out_us[0] == PILOT[0] and p.out.stop_since_us == -1
+
+
+def test_no_echo_from_the_mb1240_while_a_sonar_inside_its_arc_echoes_is_blind():
+    # A4's beam lies inside the MB1240's: an A4 echo at 2 m that the MB1240 does not hear
+    # contradicts it, with nothing in the map
+    p = Pipeline(Config())
+    n = p.settings.blind_readings
+    rng = [RANGE_NO_ECHO] * 11
+    rng[4] = 200
+    t = 0
+    for k in range(n + 1):
+        t += STEP_US
+        p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
+    assert p.sonar.blind == 1 << 5
+    assert list(p.monitor.inner) == [0] * 5 + [(1 << 4) | (1 << 6)] + [0] * 5

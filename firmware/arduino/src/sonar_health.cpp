@@ -56,7 +56,7 @@ void SonarMonitor::update(const SensorMsg &m, uint32_t now_us, const Position &p
             last_fresh_us[i] = now_us;
             ever_fresh |= bit;
             st = stuck(i, r) ? (uint16_t)(st | bit) : (uint16_t)(st & ~bit);
-            bl = blind(i, r, yaw_cdeg, prox) ? (uint16_t)(bl | bit) : (uint16_t)(bl & ~bit);
+            bl = blind(i, r, yaw_cdeg, prox, now_us, dead) ? (uint16_t)(bl | bit) : (uint16_t)(bl & ~bit);
             if ((st | bl) & bit) {
                 dead |= bit;
                 clear_cm[i] = 0;
@@ -127,16 +127,36 @@ bool SonarMonitor::stuck(uint8_t i, uint16_t r)
     return along >= params::PIPELINE_STUCK_MOVE_CM || -along >= params::PIPELINE_STUCK_MOVE_CM;
 }
 
-bool SonarMonitor::blind(uint8_t i, uint16_t r, int32_t yaw_cdeg, const Proximity &prox)
+bool SonarMonitor::blind(uint8_t i, uint16_t r, int32_t yaw_cdeg, const Proximity &prox, uint32_t now_us,
+                         uint16_t dead)
 {
     const int32_t n_max = params::PIPELINE_BLIND_READINGS;
     if (r != RANGE_NO_ECHO) {
         blind_count[i] = 0;
         return false;
     }
-    if (n_max && map_contradicts(i, yaw_cdeg, prox) && blind_count[i] < 255)
+    if (n_max && (map_contradicts(i, yaw_cdeg, prox) || inner_echo(i, now_us, dead)) && blind_count[i] < 255)
         blind_count[i]++;
     return n_max && blind_count[i] >= n_max;
+}
+
+// a sonar not dead whose beam lies inside sonar i's echoed, within sonar_stale_us, nearer than
+// 3/8 of sonar i's range
+bool SonarMonitor::inner_echo(uint8_t i, uint32_t now_us, uint16_t dead) const
+{
+    const uint16_t m = (uint16_t)(pgm_read_word(&tables::SONAR_INNER_MASKS[i]) & ~dead);
+    if (!m)
+        return false;
+    const uint16_t near = (uint16_t)((max_cm(i) * 3u / 4u) / 2u);
+    uint16_t bit = 1;
+    for (uint8_t j = 0; j < N; j++, bit <<= 1)
+        if (m & bit) {
+            const uint16_t e = last_echo[j];
+            if (e != RANGE_NO_ECHO && e <= near && (ever_fresh & bit)
+                && now_us - last_fresh_us[j] <= (uint32_t)params::PIPELINE_SONAR_STALE_US)
+                return true;
+        }
+    return false;
 }
 
 bool SonarMonitor::map_contradicts(uint8_t i, int32_t yaw_cdeg, const Proximity &prox) const
