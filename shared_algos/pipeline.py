@@ -67,10 +67,10 @@ PARAMS = (
     param(name="stuck_move_cm", unit="cm", default=60, minimum=0, maximum=2000,
           section="project", disabled_by=0,
           help="Motion along a sonar's beam over which an unchanged echo means stuck; 0 disables."),
-    param(name="blind_readings", unit="readings", default=3, minimum=0, maximum=255,
+    param(name="blind_readings", unit="readings", default=3, minimum=0, maximum=127,
           section="project", disabled_by=0,
-          help="'No echo' readings since the last echo, each contradicted by a certain cell of the "
-               "map inside the beam, before a sonar is flagged blind (dead); 0 disables."),
+          help="'No echo' readings in a row, each contradicted by the echo of a sonar whose beam "
+               "lies inside this one's, that flag a sonar blind (dead); 0 disables."),
     param(name="stop_handover_us", unit="us", default=5000000, minimum=0, maximum=60000000,
           section="project (ArduPilot FS_THR_ENABLE)", disabled_by=0,
           help="A fault's stop (no data ahead, attitude not known) that lasts this long sends "
@@ -142,7 +142,7 @@ class Pipeline:
         self.switch_on_us = config.rc.switch_on_us
         n = self.layout.count
         self.n_sonars = n
-        self.monitor = SonarMonitor(self.layout, s, self.vfh.sectors)
+        self.monitor = SonarMonitor(self.layout, s)
         self.ranges_cm = array("H", [RANGE_INVALID] * n)
         self.imu9 = [0.0] * 9
         self.raw9 = [0] * 9
@@ -348,7 +348,7 @@ class Pipeline:
         -> RANGE_INVALID), then the local grid from them. A sonar is used only in the step where
         it is fresh, so each reading is counted once."""
         h = self.sonar
-        self.monitor.update(m, now_us, self.pos, self.att.yaw_cdeg, self.prox, h, self.ranges_cm)
+        self.monitor.update(m, now_us, self.pos, self.att.yaw_cdeg, h, self.ranges_cm)
         # a reading taken this step outside its sonar's limits (sonars that did not fire are
         # passed as RANGE_INVALID and are not an error)
         h.invalid = self.local.update(self.ranges_cm) & h.used

@@ -3,8 +3,8 @@ The pipeline's sonar stage (shared_algos.pipeline) calls ``update`` once per ste
 SonarHealth record (shared_algos.records) and the ranges the local grid gets. Integer only, no
 allocation per step. Mirrored in firmware/arduino/src/sonar_health.cpp.
 
-    mon = SonarMonitor(layout, config.pipeline, sectors)
-    mon.update(sensor_msg, now_us, pos, yaw_cdeg, prox, sonar_record, ranges_cm)
+    mon = SonarMonitor(layout, config.pipeline)
+    mon.update(sensor_msg, now_us, pos, yaw_cdeg, sonar_record, ranges_cm)
 
 A sonar is *dead* (its readings are unknown, never free; FLAG_SONAR_DEAD, a ``dead`` bit) when:
 - **stale**: it has reported before and gave no reading for pipeline.sonar_stale_us (an HC-SR04
@@ -13,14 +13,13 @@ A sonar is *dead* (its readings are unknown, never free; FLAG_SONAR_DEAD, a ``de
   pipeline.stuck_move_readings times in a row while the vehicle moved pipeline.stuck_move_cm
   along the sonar's beam (with a GPS fix): the range to anything that reflects changes then,
   unless the surface runs parallel to the motion, which noise makes plain;
-- **blind**: since its last echo, pipeline.blind_readings of its "no echo" readings were
-  contradicted: by the map (a VFH sector lying wholly inside its beam holds a certain cell,
-  Proximity.sector_cm of the last step, nearer than 3/4 of its range), or by a sonar whose beam
-  lies inside its own (an echo nearer than 3/8 of its range, within sonar_stale_us). Only a beam
-  at least two sectors wide can contain a sector or another beam (the MB1240's 60 deg, not an
-  HC-SR04's 15 deg), so a blind HC-SR04 is not detected: A4 and A6 lie inside the MB1240's arc,
-  which covers for them.
-An echo clears a stuck or blind sonar; a fresh reading clears a stale one.
+- **blind**: pipeline.blind_readings of its "no echo" readings in a row were contradicted by a
+  sonar whose beam lies inside its own: an echo nearer than 3/8 of its range, within
+  sonar_stale_us. Only the MB1240's 60 deg beam contains others (A4 and A6), so a blind HC-SR04
+  is not detected: the MB1240's arc covers for A4 and A6. (The map is no witness: a wall that
+  the side sonars map is, seen obliquely from the nose, specular and silent to a healthy MB1240.)
+An echo clears a stuck or blind sonar (blind_readings + 1 uncontradicted "no echo"s in a row clear
+a blind one too); a fresh reading clears a stale one.
 
 The way ahead (bearings within pipeline.ahead_half_deg of the nose, checked every 2.5 deg) is
 *covered* when every bearing there lies in the beam of a sonar that is fresh and not dead
@@ -84,21 +83,19 @@ def _clamp_move(d):
 
 
 class SonarMonitor:
-    """See the module docstring. ``settings``: PipelineSettings; ``sectors``: the VFH's."""
+    """See the module docstring. ``settings``: PipelineSettings."""
 
-    def __init__(self, layout, settings, sectors):
+    def __init__(self, layout, settings):
         n = layout.count
         self.n = n
         self.layout = layout
         self.settings = settings
-        self.sector_cdeg = 36000 // sectors
-        self.sectors = sectors
         self.masks = coverage_masks(layout, settings.ahead_half_deg * 100)
         ahead = 0
         for mk in self.masks:
             ahead |= mk
         self.ahead_mask = ahead           # sonars that look ahead
-        self.far_cm = array("H", [(layout.max_cm[i] * 3) // 4 for i in range(n)])
+        self.near_cm = array("H", [(layout.max_cm[i] * 3) // 8 for i in range(n)])
         self.inner = inner_masks(layout)
         self.last_fresh_us = [0] * n
         self.last_echo = array("H", [0] * n)
@@ -121,9 +118,9 @@ class SonarMonitor:
             self.blind_count[i] = 0
             self.clear_cm[i] = 0
 
-    def update(self, m, now_us, pos, yaw_cdeg, prox, h, ranges):
-        """One step: SENSOR ``m`` at ``now_us``, the Position ``pos`` and yaw of this step, the
-        Proximity ``prox`` of the last one -> record ``h`` (dead, stuck, blind, used, ahead,
+    def update(self, m, now_us, pos, yaw_cdeg, h, ranges):
+        """One step: SENSOR ``m`` at ``now_us``, the Position ``pos`` and yaw of this step ->
+        record ``h`` (dead, stuck, blind, used, ahead,
         clear_cm) and ``ranges`` (cm per sonar; RANGE_INVALID where not to be used)."""
         s = self.settings
         dead = h.dead
@@ -141,7 +138,7 @@ class SonarMonitor:
                 self.last_fresh_us[i] = now_us
                 self.ever_fresh |= bit
                 stuck = (stuck | bit) if self._stuck(i, r) else (stuck & ~bit)
-                blind = (blind | bit) if self._blind(i, r, yaw_cdeg, prox, now_us, dead) else (blind & ~bit)
+                blind = (blind | bit) if self._blind(i, r, now_us, dead) else (blind & ~bit)
                 if (stuck | blind) & bit:
                     dead |= bit
                     self.clear_cm[i] = 0
@@ -208,26 +205,31 @@ class SonarMonitor:
         along = self.run_along_cm[i]
         return along >= s.stuck_move_cm or -along >= s.stuck_move_cm
 
-    def _blind(self, i, r, yaw_cdeg, prox, now_us, dead):
-        """Sonar i's fresh reading r: an echo clears it; a "no echo" that the map contradicts
-        counts. Blind after blind_readings of them."""
+    def _blind(self, i, r, now_us, dead):
+        """Sonar i's fresh reading r into its evidence count c: an echo clears it (c = 0); a "no
+        echo" that a sonar inside its arc contradicts extends a run, which at
+        blind_readings in a row flags the sonar blind (c = 2 x blind_readings); one that is not
+        breaks a run (c = 0) or, once flagged, counts down, so blind_readings + 1 of them in a
+        row clear the flag. A lone dropout beside an obstacle never flags a sonar."""
         n_max = self.settings.blind_readings
-        if r != RANGE_NO_ECHO:
-            self.blind_count[i] = 0
-            return False
-        if n_max and (self._map_contradicts(i, yaw_cdeg, prox) or self._inner_echo(i, now_us, dead)) \
-                and self.blind_count[i] < 255:
-            self.blind_count[i] += 1
-        return n_max and self.blind_count[i] >= n_max
+        c = self.blind_count[i]
+        if not n_max or r != RANGE_NO_ECHO:
+            c = 0
+        elif self._inner_echo(i, now_us, dead):
+            c = c + 1 if c + 1 < n_max else 2 * n_max
+        else:
+            c = c - 1 if c > n_max else 0
+        self.blind_count[i] = c
+        return c >= n_max > 0
 
     def _inner_echo(self, i, now_us, dead):
         """A sonar not dead whose beam lies inside sonar i's gave, within sonar_stale_us, an echo nearer
-        than 3/8 of sonar i's range (half the map rule's reach: a thin pole echoes to an HC-SR04
-        farther than to the MB1240)."""
+        than 3/8 of sonar i's range (well inside it: a thin pole echoes to an HC-SR04 farther than
+        to the MB1240)."""
         m = self.inner[i] & ~dead
         if not m:
             return False
-        near = self.far_cm[i] // 2
+        near = self.near_cm[i]
         stale = self.settings.sonar_stale_us
         for j in range(self.n):
             if m & (1 << j):
@@ -235,24 +237,6 @@ class SonarMonitor:
                 if e != RANGE_NO_ECHO and e <= near and self.ever_fresh & (1 << j) \
                         and now_us - self.last_fresh_us[j] <= stale:
                     return True
-        return False
-
-    def _map_contradicts(self, i, yaw_cdeg, prox):
-        """A VFH sector wholly inside sonar i's beam holds a certain cell nearer than 3/4 of its
-        range (prox.sector_cm: cm from the vehicle to the nearest certain cell's centre)."""
-        w = self.sector_cdeg
-        half = self.layout.beam_cdeg[i] // 2
-        lo = (yaw_cdeg + self.layout.bearing_cdeg[i] - half) % 36000   # the beam's left edge
-        k = (lo + w - 1) // w                                         # the first sector after it
-        start = k * w - lo                                            # its start, from the edge
-        far = self.far_cm[i]
-        sc = prox.sector_cm
-        while start + w <= 2 * half:
-            d = sc[k % self.sectors]
-            if 0 <= d <= far:
-                return True
-            k += 1
-            start += w
         return False
 
     def _covered(self, now_us, dead):

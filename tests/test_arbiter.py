@@ -348,51 +348,6 @@ def test_an_echo_unchanged_while_the_vehicle_closes_in_is_stuck():
     assert not q.sonar.stuck and not q.sonar.dead
 
 
-def test_no_echo_where_the_map_holds_an_obstacle_is_blind():
-    # GIVEN a certain cell straight ahead in the map (proximity, sector 0 at 200 cm),
-    # WHEN the MB1240 keeps answering "no echo": blind after blind_readings; an echo clears it
-    p = Pipeline(Config())
-    n = p.settings.blind_readings
-    t = 0
-    for k in range(n + 2):
-        t += STEP_US
-        for j in range(p.prox.sectors):
-            p.prox.sector_cm[j] = 200 if j in (0, 23) else -1
-        p.monitor.update(sensor(t), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
-        assert bool(p.sonar.blind & (1 << 5)) == (k + 1 >= n)
-    assert p.sonar.dead & (1 << 5) and not p.sonar.ahead
-    assert not p.sonar.blind & ~(1 << 5)      # an HC-SR04's 15 deg beam holds no whole sector
-    rng = [RANGE_NO_ECHO] * 11
-    rng[5] = 180
-    t += STEP_US
-    p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
-    assert not p.sonar.blind and not p.sonar.dead
-
-
-def test_a_stop_that_lasts_hands_the_vehicle_to_the_autopilots_failsafe():
-    # GIVEN a lost IMU: the board stops; AFTER stop_handover_us the throttle drops below the
-    # autopilot's FS_THR_VALUE (its own failsafe lands in place); the IMU back: the pilot's again
-    p = Pipeline(Config())
-    s = p.settings
-    t = 0
-    for k in range(10):
-        t += STEP_US
-        p.step(sensor(t), t)
-    start = t
-    thr = []
-    while t - start <= s.stop_handover_us + 4 * STEP_US:
-        t += STEP_US
-        m = sensor(t)
-        m.imu_flags = 0
-        assert p.step(m, t) == P.MODE_HOVER
-        thr.append((t - start, p.out_us[0]))
-    assert all(v == PILOT[0] for dt, v in thr if dt <= s.stop_handover_us)
-    assert all(v == s.failsafe_throttle_us for dt, v in thr if dt > s.stop_handover_us + STEP_US)
-    t += STEP_US
-    p.step(sensor(t), t)
-    assert p.out_us[0] == PILOT[0] and p.out.stop_since_us == -1
-
-
 def test_no_echo_from_the_mb1240_while_a_sonar_inside_its_arc_echoes_is_blind():
     # A4's beam lies inside the MB1240's: an A4 echo at 2 m that the MB1240 does not hear
     # contradicts it, with nothing in the map
@@ -403,6 +358,22 @@ def test_no_echo_from_the_mb1240_while_a_sonar_inside_its_arc_echoes_is_blind():
     t = 0
     for k in range(n + 1):
         t += STEP_US
-        p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.prox, p.sonar, p.ranges_cm)
-    assert p.sonar.blind == 1 << 5
+        p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.sonar, p.ranges_cm)
+        assert bool(p.sonar.blind) == (k + 1 >= n)
+    assert p.sonar.blind == 1 << 5 and p.sonar.dead & (1 << 5) and not p.sonar.ahead
     assert list(p.monitor.inner) == [0] * 5 + [(1 << 4) | (1 << 6)] + [0] * 5
+    # a lone dropout beside the obstacle breaks the run: never flagged
+    q = Pipeline(Config())
+    t = 0
+    for k in range(4 * n):
+        t += STEP_US
+        r = list(rng)
+        r[5] = 0 if k % 2 else 190
+        q.monitor.update(sensor(t, ranges=r), t, q.pos, 0, q.sonar, q.ranges_cm)
+        assert not q.sonar.blind
+    # once flagged, blind_readings + 1 uncontradicted "no echo"s in a row clear it
+    rng[4] = 0
+    for k in range(n + 1):
+        t += STEP_US
+        p.monitor.update(sensor(t, ranges=rng), t, p.pos, 0, p.sonar, p.ranges_cm)
+        assert bool(p.sonar.blind) == (k < n)

@@ -256,7 +256,7 @@ void Pipeline::gps_velocity(const SensorMsg &m, uint32_t now_us)
 // grid from them; a sonar is used only in the step where it is fresh
 void Pipeline::sonars(const SensorMsg &m, uint32_t now_us)
 {
-    monitor.update(m, now_us, pos, att.yaw_cdeg, prox, sonar, ranges_cm);
+    monitor.update(m, now_us, pos, att.yaw_cdeg, sonar, ranges_cm);
     // a reading taken this step outside its sonar's limits (sonars that did not fire are passed as
     // RANGE_INVALID and are not an error)
     sonar.invalid = local.update(ranges_cm) & sonar.used;

@@ -44,7 +44,7 @@ void SonarMonitor::reset()
 }
 
 void SonarMonitor::update(const SensorMsg &m, uint32_t now_us, const Position &pos, int32_t yaw_cdeg,
-                          const Proximity &prox, SonarHealth &h, uint16_t *ranges)
+                          SonarHealth &h, uint16_t *ranges)
 {
     uint16_t dead = h.dead, st = h.stuck, bl = h.blind, used = 0;
     moved(pos, yaw_cdeg);
@@ -56,7 +56,7 @@ void SonarMonitor::update(const SensorMsg &m, uint32_t now_us, const Position &p
             last_fresh_us[i] = now_us;
             ever_fresh |= bit;
             st = stuck(i, r) ? (uint16_t)(st | bit) : (uint16_t)(st & ~bit);
-            bl = blind(i, r, yaw_cdeg, prox, now_us, dead) ? (uint16_t)(bl | bit) : (uint16_t)(bl & ~bit);
+            bl = blind(i, r, now_us, dead) ? (uint16_t)(bl | bit) : (uint16_t)(bl & ~bit);
             if ((st | bl) & bit) {
                 dead |= bit;
                 clear_cm[i] = 0;
@@ -127,17 +127,21 @@ bool SonarMonitor::stuck(uint8_t i, uint16_t r)
     return along >= params::PIPELINE_STUCK_MOVE_CM || -along >= params::PIPELINE_STUCK_MOVE_CM;
 }
 
-bool SonarMonitor::blind(uint8_t i, uint16_t r, int32_t yaw_cdeg, const Proximity &prox, uint32_t now_us,
-                         uint16_t dead)
+// the evidence count: an echo clears it; a contradicted "no echo" extends a run, which at
+// blind_readings in a row flags the sonar (2 x blind_readings); an uncontradicted one breaks a run
+// or, once flagged, counts down
+bool SonarMonitor::blind(uint8_t i, uint16_t r, uint32_t now_us, uint16_t dead)
 {
-    const int32_t n_max = params::PIPELINE_BLIND_READINGS;
-    if (r != RANGE_NO_ECHO) {
-        blind_count[i] = 0;
-        return false;
-    }
-    if (n_max && (map_contradicts(i, yaw_cdeg, prox) || inner_echo(i, now_us, dead)) && blind_count[i] < 255)
-        blind_count[i]++;
-    return n_max && blind_count[i] >= n_max;
+    const uint8_t n_max = params::PIPELINE_BLIND_READINGS;
+    uint8_t c = blind_count[i];
+    if (!n_max || r != RANGE_NO_ECHO)
+        c = 0;
+    else if (inner_echo(i, now_us, dead))
+        c = (uint8_t)(c + 1 < n_max ? c + 1 : 2 * n_max);
+    else
+        c = (uint8_t)(c > n_max ? c - 1 : 0);
+    blind_count[i] = c;
+    return n_max > 0 && c >= n_max;
 }
 
 // a sonar not dead whose beam lies inside sonar i's echoed, within sonar_stale_us, nearer than
@@ -147,7 +151,7 @@ bool SonarMonitor::inner_echo(uint8_t i, uint32_t now_us, uint16_t dead) const
     const uint16_t m = (uint16_t)(pgm_read_word(&tables::SONAR_INNER_MASKS[i]) & ~dead);
     if (!m)
         return false;
-    const uint16_t near = (uint16_t)((max_cm(i) * 3u / 4u) / 2u);
+    const uint16_t near = (uint16_t)(max_cm(i) * 3u / 8u);
     uint16_t bit = 1;
     for (uint8_t j = 0; j < N; j++, bit <<= 1)
         if (m & bit) {
@@ -156,26 +160,6 @@ bool SonarMonitor::inner_echo(uint8_t i, uint32_t now_us, uint16_t dead) const
                 && now_us - last_fresh_us[j] <= (uint32_t)params::PIPELINE_SONAR_STALE_US)
                 return true;
         }
-    return false;
-}
-
-bool SonarMonitor::map_contradicts(uint8_t i, int32_t yaw_cdeg, const Proximity &prox) const
-{
-    const int32_t w = tables::VFH_SECTOR_CDEG;
-    const int32_t half = half_beam_cdeg(i);
-    int32_t lo = (yaw_cdeg + bearing_cdeg(i) - half) % 36000;   // the beam's left edge
-    if (lo < 0)
-        lo += 36000;
-    int32_t k = (lo + w - 1) / w;                                 // the first sector after it
-    int32_t start = k * w - lo;                                   // its start, from the edge
-    const int32_t far = (int32_t)(max_cm(i) * 3u / 4u);
-    while (start + w <= 2 * half) {
-        const int32_t d = prox.sector_cm[k % tables::VFH_SECTORS];
-        if (0 <= d && d <= far)
-            return true;
-        k++;
-        start += w;
-    }
     return false;
 }
 

@@ -23,14 +23,13 @@ struct SonarMonitor {
     void init();
     void reset();
     void update(const proto::SensorMsg &m, uint32_t now_us, const Position &pos, int32_t yaw_cdeg,
-                const Proximity &prox, SonarHealth &h, uint16_t *ranges);
+                SonarHealth &h, uint16_t *ranges);
 
   private:
     void moved(const Position &pos, int32_t yaw_cdeg);
     bool stuck(uint8_t i, uint16_t r);
-    bool blind(uint8_t i, uint16_t r, int32_t yaw_cdeg, const Proximity &prox, uint32_t now_us, uint16_t dead);
+    bool blind(uint8_t i, uint16_t r, uint32_t now_us, uint16_t dead);
     bool inner_echo(uint8_t i, uint32_t now_us, uint16_t dead) const;
-    bool map_contradicts(uint8_t i, int32_t yaw_cdeg, const Proximity &prox) const;
     bool covered(uint32_t now_us, uint16_t dead) const;
     uint16_t clear_ahead(uint16_t dead) const;
 };
