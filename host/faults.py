@@ -85,8 +85,8 @@ PIN_KINDS = {"i2c-nack": ("i2c", "nack"), "i2c-stuck": ("i2c", "stuck"), "mag-na
 
 # what `bench --faults all` flies: each kind with these arguments, from 5 s for the rest of the
 # flight, except the RC loss (3 s) and the hung board (2 s), which end
-DEFAULT_FAULTS = ("sonar-dead:5@5", "sonar-blind:4,5,6@5", "sonar-stuck:5:300@5", "sonar-silent@5",
-                  "gps-loss@5", "gps-jump:20@5", "gps-far:300@5", "imu-nan@5", "imu-saturate@5",
+DEFAULT_FAULTS = ("sonar-dead:5@5", "sonar-blind:4,5,6@5", "sonar-blind:5@5", "sonar-stuck:5:300@5",
+                  "sonar-silent@5", "gps-loss@5", "gps-jump:20@5", "gps-far:300@5", "imu-nan@5", "imu-saturate@5",
                   "imu-invalid@5", "rc-loss@5+3", "frames-reorder:0.05@5", "frames-duplicate:0.05@5",
                   "board-hang@5+2")
 
