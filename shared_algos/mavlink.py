@@ -31,7 +31,9 @@ DISTANCE_SENSOR per sonar).
 import struct
 
 from shared_algos._compat import const
-from shared_algos.mavlink_signing import IFLAG_SIGNED, SIGNATURE_BLOCK_LEN
+
+IFLAG_SIGNED = const(0x01)            # incompat_flags bit 0: the frame carries a signature block
+SIGNATURE_BLOCK_LEN = const(13)       # link id 1 + timestamp 6 + signature 6 (mavlink_signing)
 
 STX_V2 = const(0xFD)
 HEADER_LEN = const(10)

@@ -27,8 +27,7 @@ try:
 except ImportError:   # a MicroPython build without hashlib: MavlinkSigning says so when made
     _sha256 = None  # type: ignore[misc]  # mypy: sha256 is a class, not a variable
 
-IFLAG_SIGNED = const(0x01)
-SIGNATURE_BLOCK_LEN = const(13)      # link id 1 + timestamp 6 + signature 6
+from shared_algos.mavlink import IFLAG_SIGNED, SIGNATURE_BLOCK_LEN  # noqa: E402,F401  (the frame's format)
 SIGNATURE_LEN = const(6)
 TIMESTAMP_LEN = const(6)
 KEY_LEN = const(32)

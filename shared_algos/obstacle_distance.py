@@ -27,7 +27,8 @@ import math
 from array import array
 
 from shared_algos._compat import const, is_finite
-from shared_algos._settings import Settings, param
+from shared_algos.obstacle_distance_settings import (ORIENTATION_MODES, PARAMS,  # noqa: F401
+                                                      ObstacleDistanceSettings)
 from shared_algos.sonar_layout import RANGE_NO_ECHO, RANGE_INVALID
 
 BIN_COUNT = const(72)
@@ -37,35 +38,6 @@ UNKNOWN_CM = const(0xFFFF)       # UINT16_MAX: no data for the bin
 MAV_FRAME_BODY_FRD = const(12)
 MAV_SENSOR_ROTATION_CUSTOM = const(100)
 _FULL_CDEG = const(36000)
-
-ORIENTATION_MODES = ("custom", "nearest45")
-
-PARAMS = (
-    param(name="min_distance_cm", unit="cm", default=0, minimum=0, maximum=65533,
-          section="MAVLink OBSTACLE_DISTANCE", disabled_by=0,
-          help="min_distance sent; 0 = the smallest min_cm of the sonar layout."),
-    param(name="max_distance_cm", unit="cm", default=0, minimum=0, maximum=65533,
-          section="MAVLink OBSTACLE_DISTANCE", disabled_by=0,
-          help="max_distance sent (free bins carry max_distance + 1); 0 = the largest max_cm of the layout."),
-    param(name="orientation_mode", unit="", default="custom", choices=ORIENTATION_MODES,
-          section="MAVLink DISTANCE_SENSOR", disabled_by=None,
-          help="DISTANCE_SENSOR orientation of a sonar between the 45 deg steps: 'custom' = "
-               "MAV_SENSOR_ROTATION_CUSTOM with its exact yaw as a quaternion (PX4, ground stations); "
-               "'nearest45' = the nearest YAW_0..YAW_315 (ArduPilot reads only those)."),
-)
-
-
-class ObstacleDistanceSettings(Settings):
-    GROUP = "obstacle_distance"
-    PARAMS = PARAMS
-
-    def check(self):
-        lo = self.min_distance_cm
-        hi = self.max_distance_cm
-        if lo and hi and lo >= hi:
-            raise ValueError("setting obstacle_distance.min_distance_cm=%d must be below "
-                             "obstacle_distance.max_distance_cm=%d" % (lo, hi))
-
 
 def _round_div(num, den):
     """num / den rounded half away from zero (C's round()), integers, den > 0."""

@@ -20,9 +20,9 @@ from shared_algos.fence import FenceSettings
 from shared_algos.strategy import StrategySettings
 from shared_algos.rc import RcSettings
 from shared_algos.ppm import PpmSettings
-from shared_algos.pid import PidSettings
+from shared_algos.pid_settings import PidSettings
 from shared_algos.pipeline import PipelineSettings
-from shared_algos.obstacle_distance import ObstacleDistanceSettings
+from shared_algos.obstacle_distance_settings import ObstacleDistanceSettings
 from shared_algos.sonar_layout import DEFAULT_LAYOUT
 from shared_algos.protocol import crc16
 
