@@ -60,7 +60,7 @@ PARAMS = (
     param(name="stuck_readings", unit="readings", default=60, minimum=0, maximum=255,
           section="project", disabled_by=0,
           help="Identical fresh echoes in a row before a sonar is flagged dead; 0 disables."),
-    param(name="stuck_move_readings", unit="readings", default=5, minimum=1, maximum=255,
+    param(name="stuck_move_readings", unit="readings", default=10, minimum=1, maximum=255,
           section="project", disabled_by=None,
           help="Identical fresh echoes in a row that, with the vehicle moved stuck_move_cm along "
                "the beam, flag a sonar stuck (dead)."),

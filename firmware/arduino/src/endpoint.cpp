@@ -7,7 +7,13 @@
 
 using namespace proto;
 
+#if defined(AVOID_MODE_FLIGHT)
+// FLIGHT's sensors are at its pins: a SENSOR frame is an unknown type to it (protocol.h sizes its
+// decoder for these, FENCE the largest)
+static const uint8_t ACCEPT[] = { MSG_PING, MSG_REQUEST, MSG_RESET, MSG_FENCE };
+#else
 static const uint8_t ACCEPT[] = { MSG_PING, MSG_SENSOR, MSG_REQUEST, MSG_RESET, MSG_FENCE };
+#endif
 
 void BoardEndpoint::init(FrameWriter::PutFn put, void *ctx, uint8_t kind)
 {

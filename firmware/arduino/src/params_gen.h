@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0xab8a;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0x763c;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -150,7 +150,7 @@ constexpr uint8_t STRATEGY_HOVER_YAW = 0;  // "pilot"
 constexpr int32_t PIPELINE_WATCHDOG_TIMEOUT_US = 200000;  // us
 constexpr int32_t PIPELINE_SONAR_STALE_US = 500000;  // us
 constexpr int32_t PIPELINE_STUCK_READINGS = 60;  // readings
-constexpr int32_t PIPELINE_STUCK_MOVE_READINGS = 5;  // readings
+constexpr int32_t PIPELINE_STUCK_MOVE_READINGS = 10;  // readings
 constexpr int32_t PIPELINE_STUCK_MOVE_CM = 60;  // cm
 constexpr int32_t PIPELINE_BLIND_READINGS = 3;  // readings
 constexpr int32_t PIPELINE_STOP_HANDOVER_US = 5000000;  // us

@@ -19,8 +19,14 @@ inline uint16_t crc16_byte(uint16_t crc, uint8_t b)
 // Live bytes are buf[start, end). Counters wrap like the wire fields they feed.
 struct Decoder {
     // board side: two of the largest host->board frame (SENSOR). Never MAX_FRAME: that is GRID's,
-    // board->host only and streamed by FrameWriter (1168 bytes with 48 cells a side)
+    // board->host only and streamed by FrameWriter (1168 bytes with 48 cells a side). The FLIGHT
+    // build takes no SENSOR frame (its sensors are at its pins, endpoint.cpp's ACCEPT): two of its
+    // largest, FENCE, leave the static SRAM budget 122 bytes
+#if defined(AVOID_MODE_FLIGHT)
+    static constexpr uint16_t CAPACITY_MAX = 2 * (FENCE_LEN + OVERHEAD);
+#else
     static constexpr uint16_t CAPACITY_MAX = 2 * (HOST_TO_BOARD_MAX_PAYLOAD + OVERHEAD);
+#endif
 
     uint8_t buf[CAPACITY_MAX];
     uint16_t capacity;
