@@ -75,7 +75,8 @@ def test_watchdog_hovers_when_sensor_frames_stop(built):
 
 def test_flight_firmware_runs_its_own_loop(built):
     """FLIGHT: the drivers feed the pipeline at 20 Hz; with no receiver attached the RC is lost
-    (failsafe), and SENSOR frames from the link are ignored."""
+    (failsafe), and a SENSOR frame from the link is an unknown type to it (its sensors are at its
+    pins): an ERROR, never a COMMAND."""
     with sim.PtyBoard(sim.elf("flight")) as board:
         ser = board.serial
         dec = P.Decoder(accept=BOARD_TO_HOST, buffer_len=1 << 16)
@@ -97,7 +98,9 @@ def test_flight_firmware_runs_its_own_loop(built):
         ser.write(P.frame(P.MSG_REQUEST, 3, bytes([P.REQ_STATUS])))
         got = frames_until(ser, P.MSG_STATUS, 3.0, dec)
         assert not [m for m in got if m.msg_type == P.MSG_COMMAND]   # no reply to the SENSOR frame
-        assert [m for m in got if m.msg_type == P.MSG_STATUS][0].frames_ok == sent + 2   # + SENSOR + REQUEST
+        assert [m.code for m in got if m.msg_type == P.MSG_ERROR] == [P.ERR_UNKNOWN_TYPE]
+        st = [m for m in got if m.msg_type == P.MSG_STATUS][0]
+        assert st.frames_ok == sent + 1 and st.unknown_type == 1   # + the REQUEST; the SENSOR refused
 
 
 def test_literal_firmware_answers_slowly(built):
