@@ -93,11 +93,12 @@ $(CORE_BUILD)/libcore.a: $(CORE_OBJS)
 	$(AR) rcs $@ $^
 
 # The FLIGHT firmware's core: smaller rings, its static SRAM budget is 3 KB (docs/avr.md). RX 32
-# and TX 32 per UART: UART0 carries only PING/REQUEST and their answers in FLIGHT, and Serial1's
+# and TX 16 per UART: UART0 carries only PING/REQUEST and their answers in FLIGHT (a reply longer
+# than the ring waits in Serial.write either way; Serial1 sends nothing), and Serial1's
 # 32 bytes hold 33 ms of NMEA at 9600 baud (the worst step is 5.8 ms); Wire's TWI buffers 16 (the
 # largest transfer is the MPU-9250's 14-byte burst). Serial2 (TELEM) is not the core's:
 # board_telem.cpp sends from the MAVLink frame buffer. The application objects see the same sizes.
-FLIGHT_CORE_FLAGS := -USERIAL_RX_BUFFER_SIZE -DSERIAL_RX_BUFFER_SIZE=32 -DSERIAL_TX_BUFFER_SIZE=32 -DTWI_BUFFER_LENGTH=16
+FLIGHT_CORE_FLAGS := -USERIAL_RX_BUFFER_SIZE -DSERIAL_RX_BUFFER_SIZE=32 -DSERIAL_TX_BUFFER_SIZE=16 -DTWI_BUFFER_LENGTH=16
 FLIGHT_CORE_OBJS := $(patsubst %,$(CORE_BUILD)/core_flight/%.o,$(notdir $(CORE_C) $(CORE_CPP) $(CORE_S)))
 $(CORE_BUILD)/core_flight/%.c.o: %.c
 	@mkdir -p $(dir $@)

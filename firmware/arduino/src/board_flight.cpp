@@ -20,12 +20,13 @@ static constexpr uint16_t US_PER_CM = 58;   // HC-SR04 and XL-MaxSonar (MB1240) 
 static constexpr uint8_t TRIGGER_US = 25;
 
 // ---- sonars ------------------------------------------------------------------------------
-static volatile uint16_t echo_rise_us[N];   // micros() of the rising edge, low 16 bits (pulses < 65 ms)
-static volatile uint16_t echo_width_us[N];
+// per sonar: micros() of the rising edge (low 16 bits) while the pulse is high, then its width
+// (pulses < 65 ms); the first pulse after a trigger is the reading, later ones are ignored
+static volatile uint16_t echo_us[N];
 static volatile uint16_t echo_done;          // bit i: a falling edge ended sonar i's pulse
 static volatile uint16_t echo_started;       // bit i: a rising edge was seen
 static volatile uint8_t last_k, last_b;
-static uint16_t range_cm[N];
+static uint16_t *range_cm;                   // the caller's SensorMsg.range_cm (flight_begin)
 static uint16_t fresh_bits;
 static uint8_t group;                        // the group firing now
 static uint32_t group_t0_ms;
@@ -37,12 +38,15 @@ static inline void echo_edges(uint8_t changed, uint8_t level, uint8_t first, uin
         if (!(changed & bit))
             continue;
         const uint8_t i = first + k;
+        const uint16_t sb = (uint16_t)1 << i;
+        if (echo_done & sb)
+            continue;
         if (level & bit) {
-            echo_rise_us[i] = now;
-            echo_started |= (uint16_t)1 << i;
-        } else if (echo_started & ((uint16_t)1 << i)) {
-            echo_width_us[i] = (uint16_t)(now - echo_rise_us[i]);
-            echo_done |= (uint16_t)1 << i;
+            echo_us[i] = now;
+            echo_started |= sb;
+        } else if (echo_started & sb) {
+            echo_us[i] = (uint16_t)(now - echo_us[i]);
+            echo_done |= sb;
         }
     }
 }
@@ -126,11 +130,13 @@ static void collect_group(uint8_t g)
         uint16_t r;
         if (done & bit) {
             noInterrupts();
-            const uint16_t w = echo_width_us[i];
+            const uint16_t w = echo_us[i];
             interrupts();
             r = (uint16_t)((w + US_PER_CM / 2) / US_PER_CM);   // nearest cm
-            if (r > pgm_read_word(&tables::SONAR_MAX_CM[i]))
-                r = tables::RANGE_NO_ECHO;   // the HC-SR04's ~38 ms "nothing heard" pulse
+            // at or beyond the maximum: nothing heard (the HC-SR04's ~38 ms pulse; the MB1240
+            // reports its maximum range, 765 cm, when no target is detected)
+            if (r >= pgm_read_word(&tables::SONAR_MAX_CM[i]))
+                r = tables::RANGE_NO_ECHO;
         } else {
             r = tables::RANGE_INVALID;   // no pulse at all, or one that never ended
         }
@@ -233,8 +239,9 @@ static void gps_poll()
 // ---- outputs -------------------------------------------------------------------------------
 static Servo servos[4];
 
-void flight_begin()
+void flight_begin(SensorMsg &m)
 {
+    range_cm = m.range_cm;   // readings go straight into the message the pipeline steps on
     for (uint8_t i = 0; i < N; i++) {
         pinMode(pins::SONAR_TRIG_FIRST + i, OUTPUT);
         digitalWrite(pins::SONAR_TRIG_FIRST + i, LOW);
@@ -279,9 +286,7 @@ void flight_poll(uint32_t now_us)
 
 void flight_sample(SensorMsg &m, uint32_t now_us)
 {
-    m.t_us = now_us;
-    for (uint8_t i = 0; i < N; i++)
-        m.range_cm[i] = range_cm[i];
+    m.t_us = now_us;   // m.range_cm holds the collected readings (flight_begin)
     m.sonar_fresh = fresh_bits;
     fresh_bits = 0;
     for (uint8_t i = 0; i < 3; i++)

@@ -81,7 +81,7 @@ void setup()
     endpoint.timing_unit = proto::TIMING_CYCLES;
     endpoint.sensor_frames = false;
     endpoint.timing_every = 0;
-    flight_begin();
+    flight_begin(sensor);
     for (uint8_t i = 0; i < mav::SONARS; i++)
         sensor.range_cm[i] = 0xFFFF;   // RANGE_INVALID: TELEM reports "unknown" until the first step
     telem_begin();
