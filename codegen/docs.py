@@ -59,6 +59,19 @@ fixes in 1e-7 deg, RC in us, timestamps in us, angles in centidegrees.
 **Watchdog.** If no SENSOR frame arrives for `pipeline.watchdog_timeout_us` (200 ms), the board
 sends hover COMMANDs (neutral sticks, last throttle, flag `sensor_stale`) every 100 ms.
 
+**Goal.** GOAL gives the board a goal in 1e-7 deg with a radius in cm (radius 0 clears it). The
+board places it from its home (its first accepted GPS fix) and answers GOAL_STATE with the goal
+in force and its north/east offset from home. It refuses, with one ERROR naming the reason
+(detail 0x33), and then has no goal: a latitude or longitude out of range, (0, 0), a radius of
+more than `GOAL_RADIUS_MAX_CM` (10000), a goal farther than 2^23 cm from home
+(`goal_out_of_range`); a goal whose circle holds the vehicle (`goal_at_vehicle`); a goal before
+the first fix (`goal_no_home`: the host sends it again after one). RESET forgets the goal with
+the home. COMMAND's 16 flag bits are all taken, so the goal's state (GOAL_NONE, GOAL_ACTIVE,
+GOAL_UNREACHABLE: no path within the board's grid, the pilot's intent leads; GOAL_REACHED) is
+its own message: a GOAL_STATE follows the COMMAND of every step where it changed, and REQUEST 6
+asks for it. COMMAND and the protocol version are unchanged (an older board answers GOAL with
+ERROR unknown_type).
+
 """
 
 
@@ -86,7 +99,10 @@ def protocol_md():
             "full-scale code (2/4/8/16 g), 0x10 IMU valid, 0x20 magnetometer valid.\n\n")
     out += ("SENSOR.range_cm: 0 = fired, no echo (free to the sonar's maximum range); 65535 = no "
             "reading (unknown); other values outside the sonar's limits are flagged and unknown.\n\n")
-    out += "REQUEST.what: 1 = HELLO, 2 = STATUS, 3 = GRID, 4 = TIMING. RESET.what: 1 = map and home, 2 = full.\n\n"
+    out += ("REQUEST.what: 1 = HELLO, 2 = STATUS, 3 = GRID, 4 = TIMING, 5 = FENCE_STATE, 6 = GOAL_STATE. "
+            "RESET.what: 1 = map, home and goal, 2 = full.\n\n")
+    out += "GOAL_STATE.status: " + ", ".join("%d = %s" % (getattr(P, "GOAL_" + n.upper()), n) for n in
+                                              ("none", "active", "unreachable", "reached")) + ".\n\n"
     out += "TIMING.stage order: " + ", ".join(P.TIMING_STAGES) + "; TIMING.unit 0 = us, 1 = CPU cycles.\n"
     return out + PROTOCOL_FUZZ
 

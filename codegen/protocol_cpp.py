@@ -23,7 +23,7 @@ WR = {"B": "wr_u8", "b": "wr_u8", "H": "wr_u16", "h": "wr_u16", "I": "wr_u32", "
 
 # module-level integer constants exported to C++, by prefix (order kept as in the module)
 PREFIXES = ("SYNC", "PROTOCOL_", "HEADER_", "CRC_LEN", "OVERHEAD", "SEQ_WINDOW", "MSG_", "REQ_", "IMU_", "GPS_",
-            "RC_", "MODE_", "DIRECTION_", "SECTOR_", "FLAG_", "TIMING_", "ERR_", "BOARD_",
+            "RC_", "MODE_", "DIRECTION_", "SECTOR_", "FLAG_", "TIMING_", "ERR_", "BOARD_", "GOAL_",
             "GRID_SIZE_MAX", "SONARS", "OUT_CHANNELS", "MAX_PAYLOAD", "MAX_FRAME")
 
 

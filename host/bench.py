@@ -26,7 +26,7 @@ class BenchConfig:
 
     def __init__(self, kind="mixed", worlds=20, seed=0, workers=1, target="inprocess",
                  profile="realistic", speed_mps=1.5, rate_hz=20.0, baseline=True, board_overrides=None,
-                 vehicle=None, pilot=None, preset="project", fence="world", speeds=None, presets=None,
+                 vehicle=None, pilot=None, preset="project", fence="world", speeds=None, presets=None, goal="world",
                  sweeps=(), executor="local", scheduler=None, store=None, faults=()):
         self.kind = kind
         self.worlds = worlds
@@ -42,6 +42,7 @@ class BenchConfig:
         self.pilot = pilot or {}
         self.preset = preset
         self.fence = fence     # "world" or "off" (host.sim.SimConfig)
+        self.goal = goal       # "world" or "off" (host.sim.SimConfig)
         self.speeds = list(speeds) if speeds else [speed_mps]
         self.presets = list(presets) if presets else [preset]
         self.sweeps = list(sweeps)
@@ -125,7 +126,7 @@ def run_bench(cfg, show_progress=True):
     sim_s = sum(r["flight_time_s"] or 0.0 for r in ordered)
     first = out_cells[0]
     out = {"kind": cfg.kind, "worlds": cfg.worlds, "seed": cfg.seed, "target": cfg.target,
-           "profile": cfg.profile, "preset": first["preset"], "fence": cfg.fence,
+           "profile": cfg.profile, "preset": first["preset"], "fence": cfg.fence, "goal": cfg.goal,
            "speed_mps": first["speed_mps"], "rate_hz": cfg.rate_hz, "workers": cfg.workers,
            "executor": cfg.executor if isinstance(cfg.executor, str) else cfg.executor.name, "flights": len(jobs), "wall_time_s": round(wall, 2),
            "sim_time_s": round(sim_s, 1), "tuning_seeds": cfg.uses_tuning_seeds(),

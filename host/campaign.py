@@ -149,11 +149,11 @@ def campaign_jobs(cfg, cells):
                       "profile": cfg.profile, "rate_hz": cfg.rate_hz, "vehicle": cfg.vehicle,
                       "pilot": cfg.pilot, "fault": cell.fault}
             avoid = dict(common, role="avoid", preset=cell.preset, settings=cell.settings,
-                         overrides=overrides, fence=cfg.fence, cell=cell.label())
+                         overrides=overrides, fence=cfg.fence, goal=cfg.goal, cell=cell.label())
             jobs.append((flight_id(avoid), avoid))
             if cfg.baseline:
                 base = dict(common, role="baseline", target="pilot", preset="", settings={}, overrides={},
-                            fence="off", cell="baseline", fault=None)
+                            fence="off", goal="off", cell="baseline", fault=None)
                 k = flight_id(base)
                 if k not in seen:
                     seen.add(k)
@@ -190,7 +190,7 @@ def fly_job(job):
         cfg = SimConfig(world=w, target=job["target"], profile=job["profile"], speed_mps=job["speed_mps"],
                         seed=job["seed"], rate_hz=job["rate_hz"], keep_history=False,
                         board_overrides=job["overrides"], vehicle=job["vehicle"], pilot=job["pilot"],
-                        fence=job["fence"], preset=job["preset"] or "project",
+                        fence=job["fence"], goal=job.get("goal", "world"), preset=job["preset"] or "project",
                         faults=(job["fault"],) if job["fault"] else ())
         m = run_sim(cfg).metrics
     except Exception as e:   # a crash is a result of the campaign, counted, not a lost flight
@@ -209,7 +209,7 @@ def _row(job, m, content, passage, wall_s):
         "speed_mps": float(job["speed_mps"]), "preset": job["preset"],
         "settings": json.dumps(job["settings"], sort_keys=True), "cell": job["cell"],
         "fault": job["fault"] or "", "target": job["target"], "profile": job["profile"],
-        "rate_hz": float(job["rate_hz"]), "fence": job["fence"],
+        "rate_hz": float(job["rate_hz"]), "fence": job["fence"], "goal": job.get("goal", "world"),
         "success": bool(m.get("success")), "reached_goal": bool(m.get("reached_goal")),
         "collisions": int(m.get("collisions") or 0), "end_reason": m.get("end_reason", ""),
         "failure": m.get("failure") or "",

@@ -102,7 +102,7 @@ def _set(items):
 def build_parser():
     from host.targets import target_help, target_names
     from host.generator import KINDS
-    from host.sim import FENCE_CHOICES
+    from host.sim import FENCE_CHOICES, GOAL_CHOICES
     from host.pilot import PilotSettings
     from host.vehicle import VehicleSettings
     ap = OneLineParser(prog="python -m host",
@@ -124,6 +124,9 @@ def build_parser():
         p.add_argument("--fence", default="world", choices=FENCE_CHOICES,
                        help="geofence sent to the board (FENCE): 'world' (default) = the world's bounds_m, "
                             "kept fence.margin_cm inside; 'off' = none (the board's fence.* settings)")
+        p.add_argument("--goal", default="world", choices=GOAL_CHOICES,
+                       help="goal sent to the board (GOAL) once it has a GPS fix: 'world' (default) = the "
+                            "world's goal; 'off' = none (the pilot's yaw stick is the only intent)")
         p.add_argument("--set", action="append", metavar="GROUP.NAME=VALUE",
                        help="board setting override, repeatable, e.g. vfh.profile=vfh_plus (names, units "
                             "and defaults: docs/parameters.md; default none)")
@@ -284,7 +287,7 @@ def cmd_sim(a):
                         rate_hz=a.rate_hz, out_dir=a.out, link_error_rate=a.link_errors, port=a.port,
                         baud=a.baud, reply_timeout_s=a.reply_timeout_s, stall_timeout_s=a.stall_timeout_s,
                         board_overrides=overrides, keep_history=False, mavlink_out=a.mavlink_out, tlog=a.tlog,
-                        vehicle=vehicle, pilot=pilot, preset=a.preset, fence=a.fence, signing_key=signing_key,
+                        vehicle=vehicle, pilot=pilot, preset=a.preset, fence=a.fence, goal=a.goal, signing_key=signing_key,
                         virtual_args=("--board", a.virtual_board) if a.virtual_board else (),
                         reference=a.reference, faults=[f.text for f in a.fault or ()], warnings=before,
                         board_mavlink_out=a.board_mavlink_out)
@@ -405,7 +408,7 @@ def cmd_bench(a):
     cfg = BenchConfig(kind=a.kind, worlds=a.worlds, seed=a.seed, workers=a.workers, target=a.target,
                       profile=a.profile, speed_mps=a.speed_mps, rate_hz=a.rate_hz,
                       baseline=not a.no_baseline, board_overrides=overrides, vehicle=vehicle, pilot=pilot,
-                      preset=a.preset, fence=a.fence, **opts)
+                      preset=a.preset, fence=a.fence, goal=a.goal, **opts)
     tuning_note(a.seed)
     try:
         s = run_bench(cfg, show_progress=not a.quiet)

@@ -16,6 +16,12 @@ RC_CHANNELS_OVERRIDE of the roll, pitch and yaw channels with the pipeline's ste
 hovers, RC_CHANNELS is fresh and the link is fresh. Otherwise the channels are released (0) and
 the pilot's sticks reach the autopilot directly. Throttle is never overridden.
 
+Goal: the autopilot's current mission item (MISSION_CURRENT -> MISSION_REQUEST_INT -> MISSION_ITEM_INT
+of a navigation command in a global frame; its acceptance radius, param2, or ``--goal-radius-m``)
+or its position target (POSITION_TARGET_GLOBAL_INT, e.g. GUIDED) becomes the pipeline's goal
+(shared_algos.planner.set_goal), the newest of the two winning; one the pipeline refuses is logged with the
+reason. Before the first GPS fix the goal waits for it.
+
 Link loss: no message from the vehicle for ``--link-timeout-s`` -> overrides stop (and a
 release is sent in case the link is only one-way). Messages failing their CRC are dropped by
 pymavlink and counted; the count is printed in the status lines and at exit.
@@ -51,6 +57,9 @@ ACCEL_FS = 1     # +-4 g
 FIELD_UT = 44.8  # Earth's field model (Taoyuan, WMM), declination 0: the autopilot's yaw is kept
 INCLINATION_RAD = math.radians(36.5)
 MODE_NAMES = P.MODE_NAMES
+# MAV_CMD_NAV_* that lead to a place (waypoint, loiters, land, spline waypoint) and the global frames
+NAV_PLACE_COMMANDS = (16, 17, 18, 19, 21, 31, 82)
+GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)   # MAV_FRAME_GLOBAL(_RELATIVE_ALT, _INT, _RELATIVE_ALT_INT, _TERRAIN_ALT(_INT))
 
 
 def add_arguments(p):
@@ -72,6 +81,8 @@ def add_arguments(p):
     from host.cli_types import number
     p.add_argument("--rate-hz", type=number(1.0, 200.0, "Hz"), default=20.0,
                    help="pipeline steps per second, 1..200 Hz (default 20)")
+    p.add_argument("--goal-radius-m", type=number(0.01, P.GOAL_RADIUS_MAX_CM / 100.0, "m"), default=2.0,
+                   help="radius of a goal from the autopilot that gives none (a position target), m (default 2)")
     p.add_argument("--od-rate-hz", type=number(0.5, 50.0, "Hz"), default=10.0,
                    help="OBSTACLE_DISTANCE messages per second, 0.5..50 Hz (default 10)")
     p.add_argument("--heartbeat-timeout-s", type=number(0.0, None, "s", lo_open=True), default=10.0,
@@ -143,7 +154,7 @@ class Companion:
     def __init__(self, link, pipeline, target_system, target_component=1, override=False,
                  rcmap=(1, 2, 3, 4, 5), rate_hz=20.0, od_rate_hz=10.0, link_timeout_s=1.0,
                  rc_timeout_s=0.5, clock=time.monotonic, log=None, layout=None, switch_on_us=None,
-                 signing=None):
+                 signing=None, goal_radius_cm=200):
         for name, v, lo, hi in (("rate_hz", rate_hz, 1.0, 200.0), ("od_rate_hz", od_rate_hz, 0.5, 50.0),
                                 ("link_timeout_s", link_timeout_s, 0.05, 60.0),
                                 ("rc_timeout_s", rc_timeout_s, 0.05, 60.0)):
@@ -190,6 +201,11 @@ class Companion:
         self.bad_data = 0
         self.ignored_sensors = 0
         self.steps = 0
+        self.goal_radius_cm = goal_radius_cm   # a goal's radius when the autopilot gives none
+        self.mission_seq = -1          # the autopilot's current mission item (MISSION_CURRENT)
+        self.goal = None               # (lat_e7, lon_e7, radius_cm) the pipeline holds or waits for
+        self.goal_waiting = False      # held back until the pipeline has its home fix
+        self.goal_refusals = 0
         self.t0_s = clock()
 
     # --- input ---------------------------------------------------------------------------------
@@ -218,6 +234,18 @@ class Companion:
             self.rc = [msg.chan1_raw, msg.chan2_raw, msg.chan3_raw, msg.chan4_raw,
                        msg.chan5_raw, msg.chan6_raw, msg.chan7_raw, msg.chan8_raw, msg.chancount]
             self.rc_rx_s = now_s
+        elif t == "POSITION_TARGET_GLOBAL_INT":
+            self.offer_goal(msg.lat_int, msg.lon_int, self.goal_radius_cm, "position target")
+        elif t == "MISSION_CURRENT":
+            if msg.seq != self.mission_seq:
+                self.mission_seq = msg.seq
+                self._send("MISSION_REQUEST_INT", self.link.mav.mission_request_int_encode(
+                    self.target_system, self.target_component, msg.seq))
+        elif t == "MISSION_ITEM_INT":
+            if msg.seq == self.mission_seq and msg.command in NAV_PLACE_COMMANDS \
+                    and msg.frame in GLOBAL_FRAMES and (msg.x or msg.y):
+                r = int(round(msg.param2 * 100.0)) if msg.param2 > 0 else self.goal_radius_cm
+                self.offer_goal(msg.x, msg.y, min(r, P.GOAL_RADIUS_MAX_CM), "mission item %d" % msg.seq)
         elif t == "DISTANCE_SENSOR":
             i = msg.id
             if i >= SONARS or msg.orientation in (24, 25):   # not a ring sonar (PITCH_90/270: up/down)
@@ -243,6 +271,29 @@ class Companion:
                 return n
             self.handle(m, now_s)
             n += 1
+
+    def offer_goal(self, lat_e7, lon_e7, radius_cm, what):
+        """A goal from the autopilot: to the pipeline now, or once it has its home fix."""
+        g = (int(lat_e7), int(lon_e7), int(radius_cm))
+        if g == self.goal:
+            return
+        self.goal = g
+        self.goal_waiting = True
+        self.log("goal from the autopilot's %s: lat %.7f lon %.7f radius %.1f m"
+                 % (what, g[0] * 1e-7, g[1] * 1e-7, g[2] / 100.0))
+        self._apply_goal()
+
+    def _apply_goal(self):
+        if not self.goal_waiting:
+            return
+        from shared_algos.planner import set_goal
+        code = set_goal(self.pipeline, *self.goal)
+        if code == P.ERR_GOAL_NO_HOME:
+            return                    # tried again after each step until the first fix
+        self.goal_waiting = False
+        if code:
+            self.goal_refusals += 1
+            self.log("goal refused by the pipeline: %s (flying on without a goal)" % P.ERR_NAMES[code])
 
     # --- state ---------------------------------------------------------------------------------
     def link_fresh(self, now_s):
@@ -335,6 +386,7 @@ class Companion:
             now_us = self.fill_sensor(now_s)
             self.pipeline.step(self.sensor, now_us)
             self.steps += 1
+            self._apply_goal()
             want = (self.override and fresh and self.rc_fresh(now_s) and self.switch_on()
                     and self.pipeline.mode in (P.MODE_STEER, P.MODE_HOVER))
             if want:
@@ -495,7 +547,7 @@ def main(args, pipeline=None, log=None):
             comp = Companion(link, pipeline, target, hb.get_srcComponent(), override=args.override,
                              rcmap=rcmap, rate_hz=args.rate_hz, od_rate_hz=args.od_rate_hz,
                              link_timeout_s=args.link_timeout_s, rc_timeout_s=args.rc_timeout_s, log=say,
-                             signing=signing)
+                             signing=signing, goal_radius_cm=int(round(getattr(args, "goal_radius_m", 2.0) * 100)))
         except ValueError as e:
             return fail(str(e), EXIT_BAD_INPUT)
         comp.last_rx_s = comp.clock()

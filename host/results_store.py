@@ -16,7 +16,7 @@ import json
 import os
 import time
 
-STORE_VERSION = 2
+STORE_VERSION = 3
 META_FILE = "_store.json"     # pyarrow and pandas skip files starting with '_' or '.'
 
 # (name, type): the columns of every row, in order. Types: str, int, float, bool; None = null.
@@ -25,6 +25,7 @@ COLUMNS = (
     ("role", "str"), ("kind", "str"), ("world_seed", "int"), ("seed", "int"),
     ("speed_mps", "float"), ("preset", "str"), ("settings", "str"), ("cell", "str"),
     ("fault", "str"), ("target", "str"), ("profile", "str"), ("rate_hz", "float"), ("fence", "str"),
+    ("goal", "str"),
     ("success", "bool"), ("reached_goal", "bool"), ("collisions", "int"),
     ("end_reason", "str"), ("failure", "str"),
     ("min_clearance_m", "float"), ("path_efficiency", "float"), ("flight_time_s", "float"),

@@ -33,7 +33,7 @@ from host.imu_gps_sim import GpsSim, GpsSimSettings, ImuSim, ned_to_fix_e7
 from host.part_timer import PartTimer
 from host.pilot import Pilot, PilotSettings, PpmLink
 from host.sonar_sim import SonarArray, SonarSimSettings
-from host.targets import TargetError, TargetOptions, TargetTimeout, create_target, target_class
+from host.targets import GOAL_STATUS_NAMES, TargetError, TargetOptions, TargetTimeout, create_target, target_class
 from host.vehicle import Multicopter, VehicleSettings, VehicleState
 from host.world import load_world
 
@@ -42,6 +42,7 @@ MODE_LABELS = P.MODE_NAMES + ("lost",)
 # row holds numbers, strings and lists of numbers only)
 _ROW_JSON = json.JSONEncoder(check_circular=False)
 FENCE_CHOICES = ("world", "off")
+GOAL_CHOICES = ("world", "off")
 
 
 class SimConfig:
@@ -50,7 +51,7 @@ class SimConfig:
                  reply_timeout_s=1.0, stall_timeout_s=3.0, board_overrides=None, keep_history=True,
                  vehicle=None, mavlink_out=None, tlog=None, max_steps=None, virtual_args=(),
                  pilot=None, preset="project", fence="world", signing_key=None, reference=False,
-                 faults=(), warnings=(), board_mavlink_out=None):
+                 faults=(), warnings=(), board_mavlink_out=None, goal="world"):
         self.world = world
         self.target = target
         self.profile = profile
@@ -74,6 +75,8 @@ class SimConfig:
         self.max_steps = max_steps
         self.virtual_args = tuple(virtual_args)
         self.preset = preset                # label only: board_overrides already hold its values
+        self.goal = goal                    # "world": send the world's goal (GOAL) once the board has a
+        #                                     fix; "off": the pilot's yaw stick is the only intent
         self.fence = fence                  # "world": send the world's bounds as the geofence; "off"
         # True: the host's reference implementations (host.sim.use_reference): the same flight,
         # slower; what `make bench-sim` compares against
@@ -81,6 +84,8 @@ class SimConfig:
         self.faults = tuple(faults)         # host.faults spellings, e.g. "sonar-dead:5@4" (parsed here)
         self.warnings = list(warnings)      # the caller's pre-flight warnings: they open metrics' list
         self.board_mavlink_out = board_mavlink_out   # URL: the board's own TELEM MAVLink (has_telem targets)
+        if goal not in GOAL_CHOICES:
+            raise ValueError("--goal must be one of %s, got %r" % ("/".join(GOAL_CHOICES), goal))
         if fence not in FENCE_CHOICES:
             raise ValueError("--fence must be one of %s, got %r" % ("/".join(FENCE_CHOICES), fence))
         if not (1.0 <= rate_hz <= 200.0):
@@ -126,6 +131,7 @@ class FlightTally:
         self.status = None
         self.timing = None
         self.chatter = ChatterMeter()  # reversals, step sizes and mode switches of the COMMANDs
+        self.goal_sent_s = None       # s: when the board took the world's goal (GOAL_STATE)
 
 
 def _sensor_message():
@@ -188,6 +194,7 @@ class Simulator:
                              "(--target micropython-flight or avr-flight)" % ", ".join(
                                  f.text for f in self.faults.faults if f.kind in PIN_KINDS))
         self._extra_flags = 0     # COMMAND flags of the replies to a late or repeated frame
+        self._goal_e7 = None      # (lat_e7, lon_e7, radius_cm) of the GOAL sent, once the board has a fix
 
     def _fix_offset_e7(self, north_m, east_m):
         """(dlat_e7, dlon_e7) of a GPS offset at the world's origin."""
@@ -303,6 +310,7 @@ class Simulator:
         x0, y0 = st.x_m, st.y_m
         rc_us, fresh = self._fill_sensor_frame(t_s, lap)
         applied, mode_label = self._step_board(target, t_s, tally)
+        self._send_goal(target, tally, applied, t_s)
         lap("board")
         tally.chatter.update(tally.out_us, mode_label)
         self._score_heading(tally, applied, mode_label)
@@ -393,6 +401,24 @@ class Simulator:
             tally.out_us = list(applied.out_us)
         tally.mode_counts[mode_label] += 1
         return applied, mode_label
+
+    def _send_goal(self, target, tally, applied, t_s):
+        """With --goal world: the world's goal (GOAL) as soon as the board has a GPS fix (it
+        places the goal from its home, the first fix), again each step until its GOAL_STATE holds
+        it (a lossy link may eat either); a refusal ends the run with the board's reason."""
+        if self.cfg.goal != "world" or tally.goal_sent_s is not None or not target.answers_requests:
+            return
+        w = self.world
+        if self._goal_e7 is None:
+            if applied is None or applied.flags & P.FLAG_NO_GPS:
+                return
+            from host.imu_gps_sim import ned_to_fix_e7
+            lat, lon = ned_to_fix_e7(w.origin_lat_deg, w.origin_lon_deg, w.goal_x_m, w.goal_y_m)
+            self._goal_e7 = (lat, lon, int(round(w.goal_radius_m * 100.0)))
+        elif target.goal_answer(*self._goal_e7):
+            tally.goal_sent_s = t_s
+            return
+        target.send_goal(*self._goal_e7)
 
     def _exchange_with_link_faults(self, target, frame, t_us, action):
         """One exchange; 'duplicate' sends the frame twice, 'reorder' holds it back and sends it
@@ -526,10 +552,20 @@ class Simulator:
             "steer_offset_deg_mean": round(tally.steer_sum_deg / tally.steer_n, 1) if tally.steer_n else None,
             "away_from_goal_s": round(tally.away_steps * dt, 2),
             "link": link,
+            "goal": self._goal_summary(tally, link),
             "fence": dict(zip(("enabled", "margin_cm", "north_min_cm", "north_max_cm", "east_min_cm",
                                "east_max_cm"), fence or (0, 0, 0, 0, 0, 0))),
             "board": _board_summary(tally.hello, tally.status, tally.timing),
         }
+
+    def _goal_summary(self, tally, link):
+        """The goal sent (--goal), when the board took it, and the GOAL_STATE statuses it reported
+        with the time of each (s from the start)."""
+        dt = 1.0 / self.cfg.rate_hz
+        states = [{"t_s": round(k * dt, 3), "status": GOAL_STATUS_NAMES[st] if st in GOAL_STATUS_NAMES
+                   else "code_%d" % st} for k, st in link.get("goal_states", [])]
+        return {"mode": self.cfg.goal, "sent_s": round(tally.goal_sent_s, 3) if tally.goal_sent_s is not None else None,
+                "states": states}
 
     def _write_end(self, log, metrics, grid):
         """The end line of steps.jsonl (metrics and the board's final grid), and metrics.json."""

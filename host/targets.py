@@ -42,7 +42,12 @@ from shared_algos import protocol as P
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 BOARD_TO_HOST = (P.MSG_HELLO, P.MSG_COMMAND, P.MSG_TIMING, P.MSG_STATUS, P.MSG_ERROR, P.MSG_GRID,
-                 P.MSG_FENCE_STATE)
+                 P.MSG_FENCE_STATE, P.MSG_GOAL_STATE)
+# ERROR names refusing a GOAL for good (goal_no_home only means "not yet": sent again)
+GOAL_ERRORS = ("goal_out_of_range", "goal_at_vehicle")
+# GOAL_STATE.status -> name, from protocol's GOAL_<NAME> constants (no names table on the boards)
+GOAL_STATUS_NAMES = {P.GOAL_NONE: "none", P.GOAL_ACTIVE: "active", P.GOAL_UNREACHABLE: "unreachable",
+                     P.GOAL_REACHED: "reached"}
 
 # name -> module that registers it when imported (plugins owned by other parts)
 PLUGIN_MODULES = {"avr-sim": "host.target_avr", "micropython-vm": "host.target_mpvm",
@@ -189,6 +194,13 @@ class Target:
         """Send the geofence (FENCE) and return the board's FENCE_STATE once it matches."""
         raise NotImplementedError
 
+    def send_goal(self, lat_e7, lon_e7, radius_cm):
+        """Send the goal (GOAL); goal_answer() tells whether the board holds it."""
+        raise NotImplementedError
+
+    def goal_answer(self, lat_e7, lon_e7, radius_cm):
+        raise NotImplementedError
+
     def link_stats(self):
         return {}
 
@@ -222,6 +234,8 @@ class LinkTarget(Target):
         self.corrupter = LinkCorrupter(options.link_error_rate, options.seed)
         self.replies = {}              # msg_type -> last non-COMMAND Message
         self.board_errors = {}         # ERR name -> count reported by ERROR frames
+        self.goal_states = []          # (SENSOR frames sent so far, GOAL_STATE.status) as they came
+        self._goal_errors_before = {}
         self.commands_lost = 0         # SENSOR frames with no COMMAND answer
         self.unsolicited_commands = 0  # COMMANDs not answering the current SENSOR (watchdog)
         self.stale_commands = 0        # COMMANDs flagged FLAG_SENSOR_STALE
@@ -264,6 +278,8 @@ class LinkTarget(Target):
                 name = P.ERR_NAMES[m.code] if 0 < m.code < len(P.ERR_NAMES) else "code_%d" % m.code
                 self.board_errors[name] = self.board_errors.get(name, 0) + 1
             else:
+                if m.msg_type == P.MSG_GOAL_STATE:
+                    self.goal_states.append((self.exchanges, m.status))
                 self.replies[m.msg_type] = m
                 self.last_frame_wall = time.monotonic()
         return out, (self.decoder.rejected() + self.decoder.garbage) > before
@@ -323,7 +339,7 @@ class LinkTarget(Target):
 
     def request(self, what, now_us=0, timeout_s=None):
         want = {P.REQ_HELLO: P.MSG_HELLO, P.REQ_STATUS: P.MSG_STATUS, P.REQ_GRID: P.MSG_GRID,
-                P.REQ_TIMING: P.MSG_TIMING, P.REQ_FENCE: P.MSG_FENCE_STATE}[what]
+                P.REQ_TIMING: P.MSG_TIMING, P.REQ_FENCE: P.MSG_FENCE_STATE, P.REQ_GOAL: P.MSG_GOAL_STATE}[what]
         got = self._send_until(self.encoder.encode(P.Message(P.MSG_REQUEST, what=what)), want, timeout_s)
         if got is None:
             raise TargetTimeout("%s target did not answer REQUEST %d after %d tries"
@@ -373,6 +389,24 @@ class LinkTarget(Target):
                                 "know the FENCE message?)" % (self.name, self.request_tries))
         return got
 
+    def send_goal(self, lat_e7, lon_e7, radius_cm):
+        """Send GOAL without waiting: the GOAL_STATE (or an ERROR goal_*) comes back with the next
+        exchange's replies; goal_answer() reads them."""
+        self._goal_errors_before = {k: self.board_errors.get(k, 0) for k in GOAL_ERRORS}
+        self.replies.pop(P.MSG_GOAL_STATE, None)
+        self._send(self.encoder.encode(P.Message(P.MSG_GOAL, lat_e7=lat_e7, lon_e7=lon_e7, radius_cm=radius_cm)))
+
+    def goal_answer(self, lat_e7, lon_e7, radius_cm):
+        """True once the board's GOAL_STATE holds the goal sent; TargetError naming the reason if
+        the board refused it for good; False while no answer came (the frame may have been lost)
+        or the board had no home fix yet (goal_no_home: the caller sends it again)."""
+        for k in GOAL_ERRORS:
+            if self.board_errors.get(k, 0) > self._goal_errors_before.get(k, 0):
+                raise TargetError("%s target refused the goal lat_e7=%d lon_e7=%d radius_cm=%d: %s"
+                                  % (self.name, lat_e7, lon_e7, radius_cm, k))
+        m = self.replies.get(P.MSG_GOAL_STATE)
+        return m is not None and (m.lat_e7, m.lon_e7, m.radius_cm) == (lat_e7, lon_e7, radius_cm)
+
     def _handshake(self, timeout_s):
         """PING until HELLO (boards may reset on open), check it, return it."""
         t_end = time.monotonic() + timeout_s
@@ -407,7 +441,8 @@ class LinkTarget(Target):
         d.update({"rejected": self.decoder.rejected(), "commands_lost": self.commands_lost,
                   "unsolicited_commands": self.unsolicited_commands,
                   "stale_commands": self.stale_commands, "board_errors": dict(self.board_errors),
-                  "bytes_corrupted": self.corrupter.bytes_corrupted, "exchanges": self.exchanges})
+                  "bytes_corrupted": self.corrupter.bytes_corrupted, "exchanges": self.exchanges,
+                  "goal_states": list(self.goal_states)})
         return d
 
 
@@ -671,6 +706,12 @@ class PilotTarget(Target):
 
     def set_fence(self, enabled, margin_cm, north_min_cm, north_max_cm, east_min_cm, east_max_cm):
         return None   # no board: nothing to fence
+
+    def send_goal(self, lat_e7, lon_e7, radius_cm):
+        return None   # no board: the pilot alone knows the goal
+
+    def goal_answer(self, lat_e7, lon_e7, radius_cm):
+        return True
 
 
 register("inprocess", InProcessTarget, "the board endpoint called directly (fastest)")

@@ -5,8 +5,11 @@
     reply += ep.tick(now_us)                  # call every loop: the sensor watchdog
 
 - SENSOR -> one pipeline step -> COMMAND (and TIMING every ``timing_every`` steps).
-- PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE; RESET -> clears map
-  and home (the fence stays); FENCE -> sets the geofence (shared_algos.fence) -> FENCE_STATE.
+- PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE / GOAL_STATE; RESET ->
+  clears map, home and goal (the fence stays); FENCE -> sets the geofence (shared_algos.fence) ->
+  FENCE_STATE; GOAL -> sets the goal (shared_algos.planner.set_goal) -> GOAL_STATE, after one ERROR naming why
+  it was refused (goal_out_of_range, goal_at_vehicle, goal_no_home; the board then has no goal).
+  A GOAL_STATE is also sent after every step whose goal status changed (reached, unreachable).
 - Rejected input (bad CRC, version, type, length, overflow, impossible payload) -> one ERROR frame
   per rejection, with the running count; STATUS carries all the counters.
 - A SENSOR frame back in time or repeating the last t_us is not stepped: the clock holds and the
@@ -23,7 +26,7 @@ from shared_algos.pipeline import Pipeline
 
 FIRMWARE_VERSION = 0x0100  # 1.0
 
-ACCEPT = (P.MSG_PING, P.MSG_SENSOR, P.MSG_REQUEST, P.MSG_RESET, P.MSG_FENCE)
+ACCEPT = (P.MSG_PING, P.MSG_SENSOR, P.MSG_REQUEST, P.MSG_RESET, P.MSG_FENCE, P.MSG_GOAL)
 
 
 class BoardEndpoint:
@@ -38,6 +41,10 @@ class BoardEndpoint:
         self.encoder = P.Encoder()
         self.sensor = P.Message(P.MSG_SENSOR)
         self.command = P.Message(P.MSG_COMMAND)
+        self.goal = P.Message(P.MSG_GOAL)
+        self.goal_state = P.Message(P.MSG_GOAL_STATE)
+        self.goal_refused = 0     # GOAL frames refused (ERROR goal_*)
+        self._goal_status = P.GOAL_NONE   # the status the host last heard
         self.bad_payload = 0
         self.step_errors = 0      # SENSOR frames whose step raised (ERROR step_failed)
         self.watchdog_trips = 0
@@ -90,6 +97,9 @@ class BoardEndpoint:
                 self._last_t_us = m.t_us
             self._step(m, late, out)
             out.extend(self.encoder.encode(self.pipeline.fill_command(self.command, m.t_us)))
+            pln = self.pipeline.planner
+            if pln is not None and pln.plan.status != self._goal_status:
+                out.extend(self.encoder.encode(self.goal_state_message()))
             if not late and self.timing_every and self.pipeline.loops % self.timing_every == 0:
                 out.extend(self.encoder.encode(self.timing_message()))
         elif msg_type == P.MSG_PING:
@@ -107,12 +117,15 @@ class BoardEndpoint:
                 out.extend(self.encoder.encode(self.timing_message()))
             elif what == P.REQ_FENCE:
                 out.extend(self.encoder.encode(self.fence_message()))
+            elif what == P.REQ_GOAL:
+                out.extend(self.encoder.encode(self.goal_state_message()))
             else:
                 self._bad_payload(out, msg_type)
         elif msg_type == P.MSG_RESET:
             what = payload[0]
             if what in (1, 2):
                 self.pipeline.reset()
+                self._goal_status = P.GOAL_NONE
             else:
                 self._bad_payload(out, msg_type)
         elif msg_type == P.MSG_FENCE:
@@ -124,6 +137,15 @@ class BoardEndpoint:
                 self._bad_payload(out, msg_type)   # the fence in force is kept
                 return
             out.extend(self.encoder.encode(self.fence_message()))
+        elif msg_type == P.MSG_GOAL:
+            m = P.unpack_payload(msg_type, payload, self.goal)
+            from shared_algos import planner as goal
+            code = goal.set_goal(self.pipeline, m.lat_e7, m.lon_e7, m.radius_cm)
+            if code:
+                self.goal_refused += 1
+                out.extend(self.encoder.encode(P.Message(
+                    P.MSG_ERROR, code=code, detail=P.MSG_GOAL, count=self.goal_refused & 0xFFFF)))
+            out.extend(self.encoder.encode(self.goal_state_message()))
 
     def _step(self, m, late, out):
         """One pipeline step (or, for a late frame, the arbiter on the last records). A step that
@@ -205,6 +227,13 @@ class BoardEndpoint:
         return P.Message(P.MSG_FENCE_STATE, enabled=f.enabled, margin_cm=f.margin_cm & 0xFFFF,
                          north_min_cm=f.north_min_cm, north_max_cm=f.north_max_cm,
                          east_min_cm=f.east_min_cm, east_max_cm=f.east_max_cm)
+
+    def goal_state_message(self):
+        """GOAL_STATE of the goal in force; the host has now heard this status."""
+        from shared_algos import planner as goal
+        goal.fill_goal_state(self.pipeline, self.goal_state)
+        self._goal_status = self.goal_state.status
+        return self.goal_state
 
     def timing_message(self):
         p = self.pipeline

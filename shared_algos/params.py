@@ -23,6 +23,7 @@ from shared_algos.ppm import PpmSettings
 from shared_algos.pid_settings import PidSettings
 from shared_algos.pipeline import PipelineSettings
 from shared_algos.obstacle_distance_settings import ObstacleDistanceSettings
+from shared_algos.planner_settings import PlannerSettings
 from shared_algos.sonar_layout import DEFAULT_LAYOUT
 from shared_algos.protocol import crc16
 
@@ -39,6 +40,7 @@ GROUPS = (
     ("vfh", VfhSettings),
     ("strategy", StrategySettings),
     ("pipeline", PipelineSettings),
+    ("planner", PlannerSettings),
     ("obstacle_distance", ObstacleDistanceSettings),
 )
 

@@ -43,6 +43,7 @@ from shared_algos.fence import Fence
 from shared_algos.vfh import Vfh
 from shared_algos.strategy import Strategy
 from shared_algos.arbiter import arbitrate, EVENT_STEP, EVENT_STALE, EVENT_CLOCK, EVENT_FAULT
+from shared_algos.modes import HOVER
 from shared_algos.records import (Attitude, Position, SonarHealth, RcState, VfhDecision, Proximity,
                                   Outputs, vfh_records)
 from shared_algos.sonar_layout import SonarLayout, RANGE_INVALID
@@ -135,6 +136,7 @@ class Pipeline:
         self.grid = GlobalGrid(config.global_grid, config.local_grid)
         self.vfh = Vfh(config.global_grid, config.vfh)
         self.fence = Fence(config.fence)
+        self.planner = None      # made by the first goal (shared_algos.planner.set_goal): a board never given one loads none
         self.cals = RC.calibrations_from_settings(config.rc, 4)
         self.strategy = Strategy(self.cals, config.strategy)
         self.max_speed_cm_s = int(config.nav.max_speed_m_s * 100.0)
@@ -184,6 +186,10 @@ class Pipeline:
         self.dec.reset()
         self.prox.reset()
         self.out.reset()
+        if self.planner is not None:
+            self.planner.reset()
+        self.goal_lat_e7 = 0
+        self.goal_lon_e7 = 0
 
     # the arbiter's decision and the stage results under their COMMAND names
     mode = property(lambda self: self.out.mode)
@@ -404,10 +410,16 @@ class Pipeline:
         return (yaw_cdeg + off) % 36000
 
     def _decide(self):
-        """The VFH on the global grid toward the target, from the heading -> dec, prox."""
-        target = self._target_cdeg()
+        """The VFH on the global grid toward the target (the plan's direction while it has one,
+        else the pilot's intent), from the heading -> dec, prox. A plan leading away from the
+        pilot's intent is steered along even where the VFH sees the way clear."""
+        # the plan stage (its direction, steer along it or not): with a goal only
+        pl = self.planner.update(self) if self.planner is not None else None
+        target = self._target_cdeg() if pl is None or pl.direction_cdeg < 0 else pl.direction_cdeg
         direction = self.vfh.step(self.grid.cert, target, target, self.grid)
         vfh_records(self.vfh, direction, target, self.dec, self.prox)
+        if pl is not None and pl.steering and direction != HOVER:
+            self.dec.steer = True
 
     def step(self, m, now_us):
         """One pipeline step on SENSOR message ``m`` received at ``now_us`` (a monotonic,

@@ -25,6 +25,7 @@ so the next frame must still be found. Every rejected frame is counted by reason
 are counted into frames missing, frames repeated and frames that arrived late (``_count_seq``).
 """
 import struct
+from array import array
 
 from shared_algos._compat import const
 
@@ -48,6 +49,7 @@ MSG_SENSOR = const(0x10)
 MSG_REQUEST = const(0x30)
 MSG_RESET = const(0x31)
 MSG_FENCE = const(0x32)
+MSG_GOAL = const(0x33)
 # board -> host
 MSG_HELLO = const(0x02)
 MSG_COMMAND = const(0x20)
@@ -56,6 +58,7 @@ MSG_STATUS = const(0x22)
 MSG_ERROR = const(0x23)
 MSG_GRID = const(0x24)
 MSG_FENCE_STATE = const(0x25)
+MSG_GOAL_STATE = const(0x26)
 
 # REQUEST.what
 REQ_HELLO = const(1)
@@ -63,6 +66,7 @@ REQ_STATUS = const(2)
 REQ_GRID = const(3)
 REQ_TIMING = const(4)
 REQ_FENCE = const(5)
+REQ_GOAL = const(6)
 
 # SENSOR.imu_flags bits
 IMU_GYRO_FS_MASK = const(0x03)   # bits 0-1: MPU-9250 gyro full-scale code (250/500/1000/2000 dps)
@@ -121,8 +125,19 @@ ERR_BAD_LENGTH = const(4)
 ERR_OVERFLOW = const(5)
 ERR_BAD_PAYLOAD = const(6)   # well-formed frame whose contents make no sense (e.g. a bad REQUEST)
 ERR_STEP_FAILED = const(7)   # the pipeline step raised on a SENSOR frame (detail: MSG_SENSOR)
+ERR_GOAL_RANGE = const(8)     # a GOAL the board cannot represent (detail: MSG_GOAL): no goal then
+ERR_GOAL_AT_VEHICLE = const(9)  # a GOAL whose circle holds the vehicle's own position: no goal then
+ERR_GOAL_NO_HOME = const(10)  # a GOAL before the board's first GPS fix (no home to place it from)
 ERR_NAMES = ("", "bad_crc", "bad_version", "unknown_type", "bad_length", "overflow", "bad_payload",
-             "step_failed")
+             "step_failed", "goal_out_of_range", "goal_at_vehicle", "goal_no_home")
+
+# GOAL_STATE.status: what the planner makes of the goal (COMMAND's 16 flags are all taken, so the
+# goal's state is its own message, sent on every change and on REQ_GOAL)
+GOAL_NONE = const(0)          # no goal: the VFH's target is the pilot's intent
+GOAL_ACTIVE = const(1)        # the planner's path leads the VFH's target
+GOAL_UNREACHABLE = const(2)   # no path within the board's grid: the pilot's intent leads, flagged
+GOAL_REACHED = const(3)       # the vehicle is inside the goal's circle: the pilot's intent leads
+GOAL_RADIUS_MAX_CM = const(10000)   # GOAL.radius_cm at most (100 m)
 
 # HELLO.board_kind
 BOARD_PYTHON = const(1)       # shared_algos endpoint on CPython (virtual board / in-process)
@@ -228,6 +243,20 @@ FENCE_FIELDS = (
     ("east_max_cm", "i", 1, "box east edge, east from home, cm"),
 )
 
+GOAL_FIELDS = (
+    ("lat_e7", "i", 1, "goal latitude, 1e-7 deg"),
+    ("lon_e7", "i", 1, "goal longitude, 1e-7 deg"),
+    ("radius_cm", "H", 1, "goal radius, cm; 0 = clear"),
+)
+GOAL_STATE_FIELDS = (
+    ("status", "B", 1, "GOAL_* constant"),
+    ("lat_e7", "i", 1, "goal in force, 1e-7 deg"),
+    ("lon_e7", "i", 1, "goal in force, 1e-7 deg"),
+    ("radius_cm", "H", 1, "its radius, cm"),
+    ("north_cm", "i", 1, "goal north of home, cm"),
+    ("east_cm", "i", 1, "goal east of home, cm"),
+)
+
 # type -> (name, fields, direction)
 MESSAGES = {
     MSG_PING: ("PING", PING_FIELDS, "host->board"),
@@ -242,6 +271,8 @@ MESSAGES = {
     MSG_RESET: ("RESET", RESET_FIELDS, "host->board"),
     MSG_FENCE: ("FENCE", FENCE_FIELDS, "host->board"),
     MSG_FENCE_STATE: ("FENCE_STATE", FENCE_FIELDS, "board->host"),
+    MSG_GOAL: ("GOAL", GOAL_FIELDS, "host->board"),
+    MSG_GOAL_STATE: ("GOAL_STATE", GOAL_STATE_FIELDS, "board->host"),
 }
 
 
@@ -262,12 +293,13 @@ MAX_FRAME = MAX_PAYLOAD + OVERHEAD
 
 
 def _make_crc_table():
-    t = []
+    # an array, not a list: 512 bytes of heap instead of 256 object slots (a board's FLIGHT heap)
+    t = array("H", bytes(512))
     for i in range(256):
         c = i << 8
         for _ in range(8):
             c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
-        t.append(c & 0xFFFF)
+        t[i] = c & 0xFFFF
     return t
 
 
@@ -291,16 +323,11 @@ _frame_crc16 = crc16
 
 def use_frame_crc16(fn):
     """Make ``fn`` (crc16's signature, on bytes and bytearrays) the CRC of frame() and Decoder;
-    None restores crc16. ValueError, with nothing changed, if it disagrees with crc16."""
+    None restores crc16. ValueError, with nothing changed, if it disagrees with crc16 (checked in
+    shared_algos.frame_decoder, a host's business: a board never swaps its CRC)."""
     global _frame_crc16
-    if fn is None:
-        fn = crc16
-    for data in (b"", b"123456789", bytes(range(256))):
-        buf = bytearray(data)
-        n = len(buf)
-        if fn(buf) != crc16(buf) or fn(buf, n // 3, n - n // 4) != crc16(buf, n // 3, n - n // 4):
-            raise ValueError("frame CRC %r disagrees with protocol.crc16" % (fn,))
-    _frame_crc16 = fn
+    from shared_algos.frame_decoder import checked_crc16
+    _frame_crc16 = checked_crc16(_this(), fn)
 
 
 class Message:
@@ -420,221 +447,23 @@ class Encoder:
         return out
 
 
-class Decoder:
-    """Streaming frame decoder with a bounded buffer and per-reason reject counters.
-
-    ``accept``: message types this side accepts (others count as unknown_type); default all.
-    ``buffer_len``: bytes held at most (default two of the largest accepted frame). The buffer is
-    one fixed bytearray; live bytes are ``buf[start:end]`` (MicroPython has no slice deletion).
-    """
-
-    def __init__(self, accept=None, buffer_len=0):
-        if accept is None:
-            accept = tuple(MESSAGES.keys())
-        self.accept = accept
-        self.max_len = max([PAYLOAD_LEN[t] for t in accept])
-        if buffer_len <= 0:
-            buffer_len = 2 * (self.max_len + OVERHEAD)
-        if buffer_len < self.max_len + OVERHEAD:
-            raise ValueError("decoder buffer_len=%d cannot hold one frame of %d bytes"
-                             % (buffer_len, self.max_len + OVERHEAD))
-        self.capacity = buffer_len
-        self.buf = bytearray(buffer_len)
-        self.start = 0
-        self.end = 0
-        self.frames_ok = 0
-        self.bad_crc = 0
-        self.bad_version = 0
-        self.unknown_type = 0
-        self.bad_length = 0
-        self.overflow = 0
-        self.garbage = 0
-        self.seq_gaps = 0          # frames missing: numbers skipped and not received since
-        self.seq_duplicates = 0    # frames whose number was received already (or older than the window)
-        self.seq_reordered = 0     # frames that came after a later-numbered one and filled its gap
-        self.last_error = 0        # ERR_* of the most recent rejection (the caller may clear it)
-        self.last_error_detail = 0
-        self._last_seq = -1
-        self._seq_seen = 0         # bit i: number _last_seq - i was received (i < SEQ_WINDOW)
-        self._tail_kept = False    # buf[start] is the last byte (a SYNC1) of the last good frame
-
-    def counters(self):
-        return {"frames_ok": self.frames_ok, "bad_crc": self.bad_crc,
-                "bad_version": self.bad_version, "unknown_type": self.unknown_type,
-                "bad_length": self.bad_length, "overflow": self.overflow,
-                "garbage": self.garbage, "seq_gaps": self.seq_gaps,
-                "seq_duplicates": self.seq_duplicates, "seq_reordered": self.seq_reordered}
-
-    def rejected(self):
-        """Frames rejected, all reasons (bytes of garbage and overflow not included)."""
-        return self.bad_crc + self.bad_version + self.unknown_type + self.bad_length
-
-    def pending(self):
-        return self.end - self.start
-
-    def feed(self, data):
-        """Append received bytes. If the buffer would overflow, the oldest bytes are dropped
-        (counted in ``overflow``); call ``poll`` after each chunk to avoid that."""
-        n = len(data)
-        if n == 0:
-            return
-        cap = self.capacity
-        if n >= cap:
-            # keep only the newest bytes
-            drop = (self.end - self.start) + (n - cap)
-            self.overflow += drop
-            self._error(ERR_OVERFLOW, drop & 0xFFFF)
-            self._tail_kept = False
-            self.buf[0:cap] = data[n - cap:n]
-            self.start = 0
-            self.end = cap
-            return
-        if self.end + n > cap:
-            live = self.end - self.start
-            if live + n > cap:
-                drop = live + n - cap
-                self.overflow += drop
-                self._error(ERR_OVERFLOW, drop & 0xFFFF)
-                self._tail_kept = False
-                self.start += drop
-                live -= drop
-            if live:
-                self.buf[0:live] = self.buf[self.start:self.end]
-            self.start = 0
-            self.end = live
-        self.buf[self.end:self.end + n] = data
-        self.end += n
-
-    def _error(self, code, detail):
-        self.last_error = code
-        self.last_error_detail = detail
-
-    def poll(self):
-        """Return the next good frame as (msg_type, seq, payload bytes), or None."""
-        buf = self.buf
-        while True:
-            s = self.start
-            e = self.end
-            n = e - s
-            if n < 2:
-                if n == 1 and buf[s] != SYNC1:
-                    self.garbage += 1
-                    self.start = self.end = 0
-                elif n == 0:
-                    self.start = self.end = 0
-                return None
-            if buf[s] != SYNC1 or buf[s + 1] != SYNC2:
-                if self._tail_kept:
-                    # the last frame's final SYNC1 starts no frame: it was no garbage
-                    self._tail_kept = False
-                    self.start = s + 1
-                    continue
-                i = buf.find(b"\xa5\x5a", s + 1, e)
-                if i < 0:
-                    # keep a trailing SYNC1: its SYNC2 may still be on the way
-                    keep = 1 if buf[e - 1] == SYNC1 else 0
-                    self.garbage += n - keep
-                    self.start = e - keep
-                    return None
-                self.garbage += i - s
-                self.start = i
-                continue
-            self._tail_kept = False
-            if n < HEADER_LEN:
-                return None
-            version = buf[s + 2]
-            msg_type = buf[s + 3]
-            length = buf[s + 4] | (buf[s + 5] << 8)
-            if version != PROTOCOL_VERSION:
-                self.bad_version += 1
-                self._error(ERR_BAD_VERSION, version)
-                self.start = s + 1
-                continue
-            if msg_type not in MESSAGES or msg_type not in self.accept:
-                self.unknown_type += 1
-                self._error(ERR_UNKNOWN_TYPE, msg_type)
-                self.start = s + 1
-                continue
-            if length != PAYLOAD_LEN[msg_type]:
-                self.bad_length += 1
-                self._error(ERR_BAD_LENGTH, msg_type)
-                self.start = s + 1
-                continue
-            total = HEADER_LEN + length + CRC_LEN
-            if n < total:
-                return None
-            p = s + HEADER_LEN
-            got = buf[p + length] | (buf[p + length + 1] << 8)
-            if _frame_crc16(buf, s + 2, p + length) != got:
-                self.bad_crc += 1
-                self._error(ERR_BAD_CRC, msg_type)
-                self.start = s + 1
-                continue
-            seq = buf[s + 6]
-            payload = bytes(buf[p:p + length])
-            self.start = s + total
-            if buf[s + total - 1] == SYNC1:
-                self._tail_kept = True   # maybe the next frame's SYNC1 (see the module notes)
-                self.start -= 1
-            self._count_seq(seq)
-            self.frames_ok += 1
-            return (msg_type, seq, payload)
-
-    def _count_seq(self, seq):
-        """Sequence accounting of one good frame. Ahead of the last number by 1..127: the numbers
-        skipped count as missing. Behind it by 1..SEQ_WINDOW-1 and not received yet: a late
-        (reordered) frame, no longer missing. The same number, one received already or one before
-        the first frame: a duplicate. Farther behind (a sender that restarted, or a last number
-        that came from a corrupt frame the CRC passed): counted as a duplicate, and the count
-        starts again from it."""
-        last = self._last_seq
-        if last < 0:
-            self._last_seq = seq
-            self._seq_seen = SEQ_WINDOW_MASK   # nothing before the first frame is missing
-            return
-        ahead = (seq - last) & 0xFF
-        if 0 < ahead < 128:
-            self.seq_gaps += ahead - 1
-            if ahead < SEQ_WINDOW:
-                self._seq_seen = ((self._seq_seen << ahead) | 1) & SEQ_WINDOW_MASK
-            else:
-                self._seq_seen = 1
-            self._last_seq = seq
-            return
-        back = (last - seq) & 0xFF   # 0 (the same number) .. 128
-        if back >= SEQ_WINDOW:
-            self.seq_duplicates += 1
-            self._last_seq = seq
-            self._seq_seen = SEQ_WINDOW_MASK
-            return
-        bit = 1 << back
-        if self._seq_seen & bit:
-            self.seq_duplicates += 1
-        else:
-            self._seq_seen |= bit
-            self.seq_gaps -= 1
-            self.seq_reordered += 1
-
-    def poll_message(self):
-        """Next good frame decoded into a Message, or None."""
-        f = self.poll()
-        if f is None:
-            return None
-        m = unpack_payload(f[0], f[2])
-        m.seq = f[1]
-        return m
+def Decoder(accept=None, buffer_len=0):  # noqa: N802 - a class's name: it makes one
+    """The streaming frame decoder (shared_algos.frame_decoder.Decoder: bounded buffer, per-reason
+    reject counters), loaded on first use, so a board that only sends frames (FLIGHT) keeps its
+    code out of the heap."""
+    from shared_algos.frame_decoder import Decoder as _Decoder
+    return _Decoder(_this(), accept, buffer_len)
 
 
 def decode_all(data, accept=None):
     """Decode every good frame in ``data`` (a convenience for tests and tools): list of Messages."""
-    d = Decoder(accept, buffer_len=max(len(data), MAX_FRAME) + MAX_FRAME)
-    d.feed(data)
-    out = []
-    while True:
-        m = d.poll_message()
-        if m is None:
-            return out
-        out.append(m)
+    from shared_algos.frame_decoder import decode_all as _decode_all
+    return _decode_all(_this(), data, accept)
+
+
+def _this():
+    import sys
+    return sys.modules[__name__]
 
 
 def pack_grid_nibbles(cert, size, out):

@@ -11,6 +11,7 @@ internals. Mirrored in firmware/arduino/src/records.h.
     VfhDecision   <- vfh_records          (the VFH's direction and what it saw)
     Proximity     <- vfh_records          (nearest certain cell, overall and per sector)
     Outputs       <- arbiter.arbitrate    (mode, the four channels, COMMAND's flags)
+    Plan          <- the planner          (shared_algos.goal: made with the first goal)
 
 Each ``flags`` holds only protocol FLAG_* bits the stage itself raised; the arbiter ORs them.
 """

@@ -286,4 +286,4 @@ GRID_VERDICT = (
     b'\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03\x03'
 )
 
-PARAMS_CRC = 0x763c   # shared_algos.params.table_crc(), sent in HELLO
+PARAMS_CRC = 0x6a15   # shared_algos.params.table_crc(), sent in HELLO

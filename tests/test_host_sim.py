@@ -34,8 +34,9 @@ def test_inprocess_reaches_the_goal_around_the_tree(inprocess):
     assert m["min_clearance_m"] > 0.5
     assert m["modes"]["steer"] > 0                    # the board really steered
     assert m["path_length_m"] > 20.0
-    # the board's own count, read through STATUS: PING + FENCE + every SENSOR + REQ_GRID + REQ_STATUS
-    assert m["board"]["status"]["frames_ok"] == m["steps"] + 4
+    # the board's own count, read through STATUS: PING + FENCE + GOAL + every SENSOR + REQ_GRID + REQ_STATUS
+    assert m["board"]["status"]["frames_ok"] == m["steps"] + 5
+    assert m["goal"]["sent_s"] is not None and m["goal"]["states"][0]["status"] == "active"
     assert m["board"]["status"]["seq_gaps"] == 0      # one sequence counter for every host frame
     assert m["link"]["commands_lost"] == 0
 

@@ -377,3 +377,50 @@ def test_rcmap_ardupilot_order(vehicle):
     o = fake.received("RC_CHANNELS_OVERRIDE")[-2][1]
     assert values(o) == [1600, 1450, 65535, 1700, 65535, 65535, 65535, 65535]
     assert pipe.sensors[-1][1]["rc_us"][:5] == [1500, 1200, 1500, 1500, 1900]   # project order: T first
+
+
+class _Sink:
+    def __init__(self):
+        self.data = bytearray()
+
+    def write(self, b):
+        self.data += b
+
+
+def _from_autopilot(*msgs):
+    """Messages as the companion receives them: packed by system 1, parsed back."""
+    out = mv.MAVLink(_Sink(), srcSystem=1, srcComponent=1)
+    raw = b"".join(m.pack(out) for m in msgs)
+    return mv.MAVLink(_Sink()).parse_buffer(raw)
+
+
+def test_goal_from_the_mission_item_and_the_position_target():
+    from shared_algos.params import Config
+    from shared_algos.pipeline import Pipeline
+    import types
+    sent = _Sink()
+    link = types.SimpleNamespace(mav=mv.MAVLink(sent, srcSystem=255, srcComponent=196))
+    pipe = Pipeline(Config())
+    logs = []
+    comp = C.Companion(link, pipe, 1, log=logs.append, clock=lambda: 0.0)
+    goal_lat, goal_lon = LAT + 2000, LON - 1500
+    for m in _from_autopilot(mv.MAVLink_mission_current_message(3)):
+        comp.handle(m, 0.0)
+    asked = mv.MAVLink(_Sink()).parse_buffer(bytes(sent.data))
+    assert [(a.get_type(), a.seq) for a in asked] == [("MISSION_REQUEST_INT", 3)]
+    item = mv.MAVLink_mission_item_int_message(1, 1, 3, mv.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, 1, 1,
+                                               0, 3.5, 0, 0, goal_lat, goal_lon, 20.0)
+    for m in _from_autopilot(item):
+        comp.handle(m, 0.0)
+    assert comp.goal_waiting and not pipe.planner.has_goal     # no home yet: it waits
+    pos = mv.MAVLink_global_position_int_message(0, LAT, LON, 0, 0, 0, 0, 0, 0)
+    for m in _from_autopilot(pos):
+        comp.handle(m, 0.0)
+    comp.tick(0.0)
+    assert pipe.planner.has_goal and not comp.goal_waiting
+    assert (pipe.goal_lat_e7, pipe.goal_lon_e7, pipe.planner.radius_cm) == (goal_lat, goal_lon, 350)
+    target = mv.MAVLink_position_target_global_int_message(0, 6, 0, LAT + 5, LON + 5, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    for m in _from_autopilot(target):
+        comp.handle(m, 0.1)                 # at the vehicle: refused, logged, no goal
+    assert not pipe.planner.has_goal and comp.goal_refusals == 1
+    assert any("goal_at_vehicle" in s for s in logs)

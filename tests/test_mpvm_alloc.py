@@ -18,7 +18,7 @@ import pytest
 PICO_HEAP_BYTES = 190 * 1024     # a Pico's GC heap (docs/firmware-micropython.md)
 PICO_HIL_FREE_BYTES = PICO_HEAP_BYTES - 134451   # HIL app after 1000 loops: 131.3 KiB (docs/firmware-micropython.md)
 CONTROL_HZ = 20
-INTEGER_STAGES = ("local_grid", "global_grid", "fence_paint", "vfh", "vfh_plus", "strategy")
+INTEGER_STAGES = ("local_grid", "global_grid", "fence_paint", "vfh", "vfh_plus", "strategy", "planner")
 # float stages: the bound docs/api.md states (bytes per call; 16 B per float result)
 FLOAT_BOUND_BYTES = {"ahrs_update": 3000, "ahrs_update_6axis": 2300, "pid_cascade": 500,
                      "nav_update_fix": 1000, "pipeline_step": 2800, "endpoint_feed": 4600}
@@ -37,6 +37,9 @@ from shared_algos.global_grid import GlobalGrid
 from shared_algos.fence import Fence
 from shared_algos.vfh import Vfh, VfhSettings
 from shared_algos.strategy import Strategy
+from shared_algos.planner import Planner
+from shared_algos.planner_settings import PlannerSettings
+from shared_algos.goal import Plan
 from shared_algos import rc as RC
 
 cfg = Config()
@@ -67,6 +70,12 @@ vt = Vfh(cfg.global_grid, VfhSettings())
 vp = Vfh(cfg.global_grid, cfg.vfh)
 st = Strategy(RC.calibrations_from_settings(cfg.rc, 4), cfg.strategy)
 pilot = [1500, 1508, 1400, 1508]
+pl = Planner(PlannerSettings(enabled=True), cfg.global_grid)
+pl.set_goal(3600, -400, 200)
+plan = Plan()
+def plan_step(i):
+    gg.update(lg, 40 * i, -30 * i, 4500 * i + 17)   # the grid shifts now and then: the field follows
+    pl.step(gg, 40 * i, -30 * i, plan)
 
 def sensor(t_us):
     m = P.Message(P.MSG_SENSOR)
@@ -104,6 +113,7 @@ stages = (
     ("vfh", lambda i: vt.step(gg.cert, 1000 * i, 700 * i)),
     ("vfh_plus", lambda i: vp.step(gg.cert, 1000 * i, 700 * i)),
     ("strategy", lambda i: st.step(pilot, 1000 * i, vt, 700 * i)),
+    ("planner", plan_step),
     ("pipeline_step", step),
     ("endpoint_feed", feed),
 )

@@ -10,9 +10,9 @@ using namespace proto;
 #if defined(AVOID_MODE_FLIGHT)
 // FLIGHT's sensors are at its pins: a SENSOR frame is an unknown type to it (protocol.h sizes its
 // decoder for these, FENCE the largest)
-static const uint8_t ACCEPT[] = { MSG_PING, MSG_REQUEST, MSG_RESET, MSG_FENCE };
+static const uint8_t ACCEPT[] = { MSG_PING, MSG_REQUEST, MSG_RESET, MSG_FENCE, MSG_GOAL };
 #else
-static const uint8_t ACCEPT[] = { MSG_PING, MSG_SENSOR, MSG_REQUEST, MSG_RESET, MSG_FENCE };
+static const uint8_t ACCEPT[] = { MSG_PING, MSG_SENSOR, MSG_REQUEST, MSG_RESET, MSG_FENCE, MSG_GOAL };
 #endif
 
 void BoardEndpoint::init(FrameWriter::PutFn put, void *ctx, uint8_t kind)
@@ -38,6 +38,8 @@ void BoardEndpoint::init(FrameWriter::PutFn put, void *ctx, uint8_t kind)
     sensor_time_us = 0;
     clock_t_us = 0;
     have_t = false;
+    goal_refused = 0;
+    goal_status = GOAL_NONE;
 }
 
 void BoardEndpoint::feed(const uint8_t *data, uint16_t n, uint32_t now_us)
@@ -94,6 +96,8 @@ void BoardEndpoint::handle(uint32_t now_us)
         else
             pipeline.step(m, sensor_clock ? sensor_time_us : now_us);
         send_command();
+        if (pipeline.planner.status != goal_status)
+            send_goal_state();
         if (!late && timing_every && pipeline.loops % timing_every == 0)
             send_timing();
         break;
@@ -108,13 +112,15 @@ void BoardEndpoint::handle(uint32_t now_us)
         case REQ_GRID: send_grid(); break;
         case REQ_TIMING: send_timing(); break;
         case REQ_FENCE: send_fence(); break;
+        case REQ_GOAL: send_goal_state(); break;
         default: bad_payload_error(MSG_REQUEST); break;
         }
         break;
     case MSG_RESET:
-        if (p[0] == 1 || p[0] == 2)
+        if (p[0] == 1 || p[0] == 2) {
             pipeline.reset();
-        else
+            goal_status = GOAL_NONE;
+        } else
             bad_payload_error(MSG_RESET);
         break;
     case MSG_FENCE: {
@@ -124,6 +130,23 @@ void BoardEndpoint::handle(uint32_t now_us)
             send_fence();
         else
             bad_payload_error(MSG_FENCE);   // the fence in force is kept
+        break;
+    }
+    case MSG_GOAL: {
+        GoalMsg g;
+        unpack(p, g);
+        const uint8_t code = pipeline.set_goal(g.lat_e7, g.lon_e7, g.radius_cm);
+        if (code) {
+            goal_refused++;
+            ErrorMsg e;
+            e.code = code;
+            e.detail = MSG_GOAL;
+            e.count = goal_refused;
+            uint8_t buf[ERROR_LEN];
+            pack(e, buf);
+            out.frame(MSG_ERROR, buf, ERROR_LEN);
+        }
+        send_goal_state();
         break;
     }
     default:
@@ -280,4 +303,14 @@ void BoardEndpoint::send_fence()
     uint8_t buf[FENCE_STATE_LEN];
     pack(m, buf);
     out.frame(MSG_FENCE_STATE, buf, FENCE_STATE_LEN);
+}
+
+void BoardEndpoint::send_goal_state()
+{
+    GoalStateMsg g;
+    pipeline.fill_goal_state(g);
+    goal_status = g.status;
+    uint8_t buf[GOAL_STATE_LEN];
+    pack(g, buf);
+    out.frame(MSG_GOAL_STATE, buf, GOAL_STATE_LEN);
 }

@@ -1,8 +1,10 @@
 // The board endpoint: bytes in, bytes out (mirror of shared_algos/endpoint.py).
 //   SENSOR -> one pipeline step -> COMMAND (+ TIMING every timing_every steps)
-//   PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE; RESET -> clear map
-//   and home (the fence stays); FENCE -> set the geofence (fence.h) -> FENCE_STATE, or one ERROR
-//   bad_payload (detail MSG_FENCE) for a bad box, keeping the fence in force
+//   PING -> HELLO; REQUEST -> HELLO / STATUS / GRID / TIMING / FENCE_STATE / GOAL_STATE; RESET ->
+//   clear map, home and goal (the fence stays); FENCE -> set the geofence (fence.h) -> FENCE_STATE,
+//   or one ERROR bad_payload (detail MSG_FENCE) for a bad box, keeping the fence in force;
+//   GOAL -> set the goal -> GOAL_STATE, after one ERROR goal_* (detail MSG_GOAL) when refused;
+//   a GOAL_STATE also after every step whose goal status changed
 //   each rejection -> one ERROR frame with the running count; STATUS carries every counter
 //   tick(now_us): sensor watchdog, a hover COMMAND every stale_period_us while input is stale
 // Replies go out through a FrameWriter (the caller's byte sink): nothing is buffered here.
@@ -33,6 +35,8 @@ struct BoardEndpoint {
     uint32_t sensor_time_us;   // that clock (0 at the first frame)
     uint32_t clock_t_us;       // t_us of the newest SENSOR frame the clock advanced to
     bool have_t;
+    uint16_t goal_refused;     // GOAL frames refused (ERROR goal_*)
+    uint8_t goal_status;       // the GOAL_STATE status the host last heard
 
     void init(proto::FrameWriter::PutFn put, void *ctx, uint8_t kind);
     void feed(const uint8_t *data, uint16_t n, uint32_t now_us);
@@ -44,6 +48,7 @@ struct BoardEndpoint {
     void send_timing();
     void send_command();
     void send_fence();
+    void send_goal_state();
 
   private:
     void handle(uint32_t now_us);

@@ -5,7 +5,7 @@
 
 namespace params {
 
-constexpr uint16_t PARAMS_CRC = 0x763c;  // shared_algos.params.table_crc()
+constexpr uint16_t PARAMS_CRC = 0x6a15;  // shared_algos.params.table_crc()
 constexpr uint16_t FIRMWARE_VERSION = 0x0100;  // shared_algos.endpoint.FIRMWARE_VERSION
 constexpr uint32_t ENDPOINT_TIMING_EVERY = 10;  // BoardEndpoint(timing_every=...) default
 constexpr uint32_t ENDPOINT_STALE_PERIOD_US = 100000;  // BoardEndpoint(stale_period_us=...) default
@@ -160,6 +160,9 @@ constexpr int32_t PIPELINE_SWITCH_CHANNEL = 5;  // channel
 constexpr int32_t PIPELINE_TARGET_YAW_GAIN_PCT = 100;  // %
 constexpr int32_t PIPELINE_GPS_TIMEOUT_US = 2000000;  // us
 constexpr int32_t PIPELINE_AHEAD_HALF_DEG = 30;  // deg
+
+// planner (PlannerSettings)
+constexpr bool PLANNER_ENABLED = false;  // bool
 
 // obstacle_distance (ObstacleDistanceSettings)
 constexpr int32_t OBSTACLE_DISTANCE_MIN_DISTANCE_CM = 0;  // cm

@@ -90,6 +90,8 @@ void Pipeline::reset()
     dec.reset();
     prox.reset();
     out.reset();
+    planner.reset();
+    goal_lat_e7 = goal_lon_e7 = 0;
 }
 
 // seconds since the previous SENSOR sample (its t_us, wrapping at 2**32); 0 on the first and
@@ -381,4 +383,53 @@ void Pipeline::fill_command(CommandMsg &c, uint32_t t_us) const
     c.x_cm = pos.x_cm;
     c.y_cm = pos.y_cm;
     c.sonar_dead = sonar.dead;
+}
+
+static bool goal_fix_valid(int32_t lat, int32_t lon)
+{
+    // nav.py _valid_fix: in range and not (0, 0)
+    if (lat == 0 && lon == 0)
+        return false;
+    return -900000000L <= lat && lat <= 900000000L && -1800000000L <= lon && lon <= 1800000000L;
+}
+
+uint8_t Pipeline::set_goal(int32_t lat_e7, int32_t lon_e7, uint16_t radius_cm)
+{
+    if (radius_cm == 0) {
+        planner.clear_goal();
+        return 0;
+    }
+    if (!goal_fix_valid(lat_e7, lon_e7) || radius_cm > GOAL_RADIUS_MAX_CM) {
+        planner.clear_goal();
+        return ERR_GOAL_RANGE;
+    }
+    if (!nav.has_home) {
+        planner.clear_goal();
+        return ERR_GOAL_NO_HOME;
+    }
+    float n_m, e_m;
+    ned_offset_m(lat_e7, lon_e7, nav.home_lat_e7, nav.home_lon_e7, n_m, e_m);
+    if (gps_far(n_m) || gps_far(e_m)) {
+        planner.clear_goal();
+        return ERR_GOAL_RANGE;
+    }
+    planner.set_goal((int32_t)floorf(n_m * 100.0f + 0.5f), (int32_t)floorf(e_m * 100.0f + 0.5f), radius_cm);
+    if (planner.arrived(pos.x_cm, pos.y_cm)) {
+        planner.clear_goal();
+        return ERR_GOAL_AT_VEHICLE;
+    }
+    goal_lat_e7 = lat_e7;
+    goal_lon_e7 = lon_e7;
+    return 0;
+}
+
+void Pipeline::fill_goal_state(GoalStateMsg &g) const
+{
+    const bool on = planner.has_goal;
+    g.status = on ? planner.status : (uint8_t)GOAL_NONE;
+    g.lat_e7 = on ? goal_lat_e7 : 0;
+    g.lon_e7 = on ? goal_lon_e7 : 0;
+    g.radius_cm = on ? planner.radius_cm : 0;
+    g.north_cm = on ? planner.north_cm : 0;
+    g.east_cm = on ? planner.east_cm : 0;
 }

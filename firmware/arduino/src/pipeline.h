@@ -17,6 +17,7 @@
 #include "records.h"
 #include "sonar_health.h"
 #include "arbiter.h"
+#include "planner.h"
 #if defined(AVOID_LITERAL)
 #include "literal.h"
 #endif
@@ -40,6 +41,8 @@ struct Pipeline {
     Vfh vfh;
 #endif
     Fence fence;                   // set from the fence.* settings in init(); reset() keeps it
+    Planner planner;               // the goal (GOAL); reset() clears it
+    int32_t goal_lat_e7, goal_lon_e7;   // the goal in force as it came (GOAL_STATE echoes it)
     Strategy strategy;
     RcCalibration cals[4];
 
@@ -75,6 +78,9 @@ struct Pipeline {
     uint8_t watchdog(uint32_t now_us);      // the endpoint watchdog's hover (the arbiter, EVENT_STALE)
     uint8_t clock_fault(uint32_t now_us);   // a late SENSOR frame: the arbiter on the last records
     void fill_command(proto::CommandMsg &c, uint32_t t_us) const;
+    // a GOAL (radius 0 clears it): 0, or the proto::ERR_GOAL_* reason it is refused for (no goal then)
+    uint8_t set_goal(int32_t lat_e7, int32_t lon_e7, uint16_t radius_cm);
+    void fill_goal_state(proto::GoalStateMsg &g) const;
     int32_t grid_origin_n() const { return grid.origin_n; }
     int32_t grid_origin_e() const { return grid.origin_e; }
     const uint8_t *grid_cert() const { return grid.cert; }

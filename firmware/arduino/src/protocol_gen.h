@@ -19,6 +19,7 @@ constexpr uint8_t MSG_SENSOR = 16;
 constexpr uint8_t MSG_REQUEST = 48;
 constexpr uint8_t MSG_RESET = 49;
 constexpr uint8_t MSG_FENCE = 50;
+constexpr uint8_t MSG_GOAL = 51;
 constexpr uint8_t MSG_HELLO = 2;
 constexpr uint8_t MSG_COMMAND = 32;
 constexpr uint8_t MSG_TIMING = 33;
@@ -26,11 +27,13 @@ constexpr uint8_t MSG_STATUS = 34;
 constexpr uint8_t MSG_ERROR = 35;
 constexpr uint8_t MSG_GRID = 36;
 constexpr uint8_t MSG_FENCE_STATE = 37;
+constexpr uint8_t MSG_GOAL_STATE = 38;
 constexpr uint8_t REQ_HELLO = 1;
 constexpr uint8_t REQ_STATUS = 2;
 constexpr uint8_t REQ_GRID = 3;
 constexpr uint8_t REQ_TIMING = 4;
 constexpr uint8_t REQ_FENCE = 5;
+constexpr uint8_t REQ_GOAL = 6;
 constexpr uint8_t IMU_GYRO_FS_MASK = 3;
 constexpr uint8_t IMU_ACCEL_FS_SHIFT = 2;
 constexpr uint8_t IMU_ACCEL_FS_MASK = 12;
@@ -67,6 +70,14 @@ constexpr uint8_t ERR_BAD_LENGTH = 4;
 constexpr uint8_t ERR_OVERFLOW = 5;
 constexpr uint8_t ERR_BAD_PAYLOAD = 6;
 constexpr uint8_t ERR_STEP_FAILED = 7;
+constexpr uint8_t ERR_GOAL_RANGE = 8;
+constexpr uint8_t ERR_GOAL_AT_VEHICLE = 9;
+constexpr uint8_t ERR_GOAL_NO_HOME = 10;
+constexpr uint8_t GOAL_NONE = 0;
+constexpr uint8_t GOAL_ACTIVE = 1;
+constexpr uint8_t GOAL_UNREACHABLE = 2;
+constexpr uint8_t GOAL_REACHED = 3;
+constexpr uint16_t GOAL_RADIUS_MAX_CM = 10000;
 constexpr uint8_t BOARD_PYTHON = 1;
 constexpr uint8_t BOARD_MICROPYTHON = 2;
 constexpr uint8_t BOARD_AVR = 3;
@@ -453,6 +464,39 @@ inline void pack(const FenceStateMsg &m, uint8_t *p) {
     wr_u32(p + 15, (uint32_t)m.east_max_cm);
 }
 
+// GOAL_STATE (0x26, board->host): 19 payload bytes
+constexpr uint16_t GOAL_STATE_LEN = 19;
+constexpr uint16_t GOAL_STATE_STATUS_OFFSET = 0;  // uint8_t
+constexpr uint16_t GOAL_STATE_LAT_E7_OFFSET = 1;  // int32_t
+constexpr uint16_t GOAL_STATE_LON_E7_OFFSET = 5;  // int32_t
+constexpr uint16_t GOAL_STATE_RADIUS_CM_OFFSET = 9;  // uint16_t
+constexpr uint16_t GOAL_STATE_NORTH_CM_OFFSET = 11;  // int32_t
+constexpr uint16_t GOAL_STATE_EAST_CM_OFFSET = 15;  // int32_t
+struct GoalStateMsg {
+    uint8_t status;  // GOAL_* constant
+    int32_t lat_e7;  // goal in force, 1e-7 deg
+    int32_t lon_e7;  // goal in force, 1e-7 deg
+    uint16_t radius_cm;  // its radius, cm
+    int32_t north_cm;  // goal north of home, cm
+    int32_t east_cm;  // goal east of home, cm
+};
+inline void unpack(const uint8_t *p, GoalStateMsg &m) {
+    m.status = rd_u8(p + 0);
+    m.lat_e7 = rd_i32(p + 1);
+    m.lon_e7 = rd_i32(p + 5);
+    m.radius_cm = rd_u16(p + 9);
+    m.north_cm = rd_i32(p + 11);
+    m.east_cm = rd_i32(p + 15);
+}
+inline void pack(const GoalStateMsg &m, uint8_t *p) {
+    wr_u8(p + 0, (uint8_t)m.status);
+    wr_u32(p + 1, (uint32_t)m.lat_e7);
+    wr_u32(p + 5, (uint32_t)m.lon_e7);
+    wr_u16(p + 9, (uint16_t)m.radius_cm);
+    wr_u32(p + 11, (uint32_t)m.north_cm);
+    wr_u32(p + 15, (uint32_t)m.east_cm);
+}
+
 // REQUEST (0x30, host->board): 1 payload bytes
 constexpr uint16_t REQUEST_LEN = 1;
 constexpr uint16_t REQUEST_WHAT_OFFSET = 0;  // uint8_t
@@ -512,6 +556,27 @@ inline void pack(const FenceMsg &m, uint8_t *p) {
     wr_u32(p + 15, (uint32_t)m.east_max_cm);
 }
 
+// GOAL (0x33, host->board): 10 payload bytes
+constexpr uint16_t GOAL_LEN = 10;
+constexpr uint16_t GOAL_LAT_E7_OFFSET = 0;  // int32_t
+constexpr uint16_t GOAL_LON_E7_OFFSET = 4;  // int32_t
+constexpr uint16_t GOAL_RADIUS_CM_OFFSET = 8;  // uint16_t
+struct GoalMsg {
+    int32_t lat_e7;  // goal latitude, 1e-7 deg
+    int32_t lon_e7;  // goal longitude, 1e-7 deg
+    uint16_t radius_cm;  // goal radius, cm; 0 = clear
+};
+inline void unpack(const uint8_t *p, GoalMsg &m) {
+    m.lat_e7 = rd_i32(p + 0);
+    m.lon_e7 = rd_i32(p + 4);
+    m.radius_cm = rd_u16(p + 8);
+}
+inline void pack(const GoalMsg &m, uint8_t *p) {
+    wr_u32(p + 0, (uint32_t)m.lat_e7);
+    wr_u32(p + 4, (uint32_t)m.lon_e7);
+    wr_u16(p + 8, (uint16_t)m.radius_cm);
+}
+
 // the largest host->board payload (what a board's decoder must hold; MAX_PAYLOAD is GRID's)
 constexpr uint16_t HOST_TO_BOARD_MAX_PAYLOAD = 80;
 
@@ -527,9 +592,11 @@ inline uint16_t payload_len(uint8_t msg_type) {
     case 0x23: return 5;
     case 0x24: return 1159;
     case 0x25: return 19;
+    case 0x26: return 19;
     case 0x30: return 1;
     case 0x31: return 1;
     case 0x32: return 19;
+    case 0x33: return 10;
     default: return 0xFFFF;
     }
 }

@@ -45,6 +45,8 @@ DEFAULTS = {
     "telem_rate_hz": 10,        # Hz, OBSTACLE_DISTANCE + a DISTANCE_SENSOR per sonar (HEARTBEAT 1 Hz);
                                 #   = shared_algos.mavlink.TELEM_RATE_HZ
     "settings": {},             # shared_algos.params.Config overrides, "group.name": value
+    "goal": [],                 # FLIGHT: [lat_e7, lon_e7, radius_cm] (1e-7 deg, cm) given to the
+                                #   pipeline as a GOAL once it has its home fix; [] = none
 }
 
 _IMU_KEYS = ("gyro_fs_code", "accel_fs_code", "dlpf_cfg", "sample_div", "gyro_offset",
@@ -137,6 +139,9 @@ def _check(k, v):
         return None
     if isinstance(d, dict):
         return None if isinstance(v, dict) else "config %s must be an object" % k
+    if k == "goal":   # the integers' ranges are the pipeline's to refuse (main.diag()["goal_refused"])
+        ok = isinstance(v, list) and len(v) in (0, 3) and all(type(x) is int for x in v)
+        return None if ok else "config goal=%r must be [] or [lat_e7, lon_e7, radius_cm] (integers)" % (v,)
     if isinstance(d, int):
         if isinstance(v, bool) or not isinstance(v, int):
             return "config %s=%r must be an integer" % (k, v)

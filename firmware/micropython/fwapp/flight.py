@@ -77,6 +77,8 @@ class FlightLoop:
         self.last_exception = ""
         self.imu_reads = 0
         self.gps_fixes = 0
+        self.goal_pending = cfg["goal"] if cfg.get("goal") else None   # [lat_e7, lon_e7, radius_cm]
+        self.goal_error = ""              # why the pipeline refused the config's goal (ERR name)
 
     def _now(self):
         t = self.clock.ticks_us()
@@ -169,6 +171,11 @@ class FlightLoop:
             p.step(m, now)
             self.consecutive_exceptions = 0
             out = p.out_us
+            g = self.goal_pending
+            if g is not None and p.nav.has_home:   # the config's goal, placed from the home fix
+                self.goal_pending = None
+                from shared_algos.planner import set_goal
+                self.goal_error = P.ERR_NAMES[set_goal(p, g[0], g[1], g[2])]   # "" = taken
         except Exception as e:   # noqa: BLE001 - outputs must still be written
             self.exceptions += 1
             self.consecutive_exceptions += 1
@@ -274,7 +281,7 @@ class FlightLoop:
         d = {"mode": "flight", "loops": self.loops, "overruns": self.overruns,
              "exceptions": self.exceptions, "last_exception": self.last_exception,
              "stages_us": self.timer.as_dict(), "pipeline_us": list(self.pipeline.timing_us),
-             "flags": self.pipeline.flags, "mode_out": self.pipeline.mode}
+             "flags": self.pipeline.flags, "mode_out": self.pipeline.mode, "goal_refused": self.goal_error}
         if hw.imu is not None:
             d["imu"] = {"errors": hw.imu.errors, "i2c_errors": hw.imu.i2c_errors,
                         "mag_overflows": hw.imu.mag_overflows, "last_error": hw.imu.last_error,
