@@ -97,11 +97,14 @@ def fly(seconds, seed):
 
 
 def range_errors(ev):
+    """|reading - encoded range| per fresh reading; a pulse at or beyond the sonar's maximum (the
+    HC-SR04's 38 ms no-echo pulse, the MB1240's 765 cm 'nothing seen') must read RANGE_NO_ECHO."""
+    max_cm = SonarLayout(DEFAULT_LAYOUT).max_cm
     err = []
     no_echo_wrong = 0
-    for _i, meas, model, _step in ev["RANGE"]:
+    for i, meas, model, _step in ev["RANGE"]:
         meas, model = int(meas), int(model)
-        if model == -1:
+        if model == -1 or model >= max_cm[int(i)]:
             no_echo_wrong += meas != RANGE_NO_ECHO
         elif model >= 0:
             err.append(abs(meas - model))
