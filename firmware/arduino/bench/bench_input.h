@@ -34,11 +34,16 @@ struct BenchInput {
     uint16_t last_good_throttle_us;
     uint32_t loops;
     uint16_t ranges_cm[tables::SONAR_COUNT];
+    // the sonar health (SonarMonitor) and its record
     uint32_t last_fresh_us[tables::SONAR_COUNT];
     uint16_t ever_fresh;
     uint16_t last_echo[tables::SONAR_COUNT];
-    uint16_t same_count[tables::SONAR_COUNT];
-    uint16_t sonar_dead;
+    uint8_t same_count[tables::SONAR_COUNT];
+    int16_t run_along_cm[tables::SONAR_COUNT];
+    uint8_t blind_count[tables::SONAR_COUNT];
+    uint16_t clear_cm[tables::SONAR_COUNT];
+    int32_t prev_x_cm, prev_y_cm, prev_yaw_cdeg;
+    uint16_t sonar_dead, sonar_stuck, sonar_blind;
     int32_t x_cm, y_cm;
     int32_t origin_n, origin_e;
     uint8_t cert[tables::GLOBAL_SIZE * tables::GLOBAL_SIZE];

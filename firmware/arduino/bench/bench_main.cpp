@@ -98,14 +98,23 @@ static void load(const BenchInput *src)
     p.rc.lost_since_us = in.rc_lost_since_us;
     p.rc.last_good_throttle_us = in.last_good_throttle_us;
     p.loops = in.loops;
+    SonarMonitor &mon = p.monitor;
     for (uint8_t i = 0; i < tables::SONAR_COUNT; i++) {
         p.ranges_cm[i] = in.ranges_cm[i];
-        p.last_fresh_us[i] = in.last_fresh_us[i];
-        p.last_echo[i] = in.last_echo[i];
-        p.same_count[i] = in.same_count[i];
+        mon.last_fresh_us[i] = in.last_fresh_us[i];
+        mon.last_echo[i] = in.last_echo[i];
+        mon.same_count[i] = in.same_count[i];
+        mon.run_along_cm[i] = in.run_along_cm[i];
+        mon.blind_count[i] = in.blind_count[i];
+        mon.clear_cm[i] = in.clear_cm[i];
     }
-    p.ever_fresh = in.ever_fresh;
+    mon.ever_fresh = in.ever_fresh;
+    mon.prev_x_cm = in.prev_x_cm;
+    mon.prev_y_cm = in.prev_y_cm;
+    mon.prev_yaw_cdeg = in.prev_yaw_cdeg;
     p.sonar.dead = in.sonar_dead;
+    p.sonar.stuck = in.sonar_stuck;
+    p.sonar.blind = in.sonar_blind;
     p.pos.x_cm = in.x_cm;
     p.pos.y_cm = in.y_cm;
     p.grid.origin_n = in.origin_n;
