@@ -120,8 +120,8 @@ class SonarMonitor:
 
     def update(self, m, now_us, pos, yaw_cdeg, h, ranges):
         """One step: SENSOR ``m`` at ``now_us``, the Position ``pos`` and yaw of this step ->
-        record ``h`` (dead, stuck, blind, used, ahead,
-        clear_cm) and ``ranges`` (cm per sonar; RANGE_INVALID where not to be used)."""
+        record ``h`` (dead, stuck, blind, used, ahead, clear_cm) and ``ranges`` (cm per sonar;
+        RANGE_INVALID where not to be used)."""
         s = self.settings
         dead = h.dead
         stuck = h.stuck
